@@ -16,7 +16,6 @@
 
 #include "apps/command.h"
 #include "apps/shared_flags.h"
-#include "network/model_file.h"
 #include "src/data/pascal3d_reader.h"
 #include "src/data/pascal3d_types.h"
 #include "src/features/cache_builder.h"
@@ -159,12 +158,8 @@ bool ResolveCropOptions(augment::CropOptions* crop, std::string* error) {
       return false;
     }
   } else {
-    network::ModelMetadata model;
-    std::string ignored;  // LoadPredictor reports an unreadable model
-    if (network::ReadModelMetadata(FLAGS_model, &model, &ignored) &&
-        model.has_preprocessing && model.preprocessing.context_padding >= 0) {
-      crop->context_padding = model.preprocessing.context_padding;
-    }
+    // An unreadable model is reported by LoadPredictor.
+    RecordedContextPadding(FLAGS_model, &crop->context_padding);
   }
   if (FlagGiven("predict_context_padding")) {
     crop->context_padding = FLAGS_predict_context_padding;

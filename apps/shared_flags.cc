@@ -33,15 +33,22 @@ double ContextPaddingFor(const std::string& model_path) {
       !info.is_default) {
     return FLAGS_context_padding;
   }
+  double padding = FLAGS_context_padding;
+  RecordedContextPadding(model_path, &padding);
+  return padding;
+}
+
+bool RecordedContextPadding(const std::string& model_path, double* padding) {
   network::ModelMetadata metadata;
   std::string ignored;
-  if (!model_path.empty() &&
-      network::ReadModelMetadata(model_path, &metadata, &ignored) &&
-      metadata.has_preprocessing &&
-      metadata.preprocessing.context_padding >= 0) {
-    return metadata.preprocessing.context_padding;
+  if (model_path.empty() ||
+      !network::ReadModelMetadata(model_path, &metadata, &ignored) ||
+      !metadata.has_preprocessing ||
+      metadata.preprocessing.context_padding < 0) {
+    return false;
   }
-  return FLAGS_context_padding;
+  *padding = metadata.preprocessing.context_padding;
+  return true;
 }
 
 }  // namespace posereg::apps

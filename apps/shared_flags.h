@@ -30,6 +30,11 @@ namespace posereg::apps {
 // 0 here; the command's own model loading reports that error.
 double ContextPaddingFor(const std::string& model_path);
 
+// The model file's recorded /preprocessing context_padding into *padding;
+// false (and *padding unchanged) when the file cannot be read or records
+// none.
+bool RecordedContextPadding(const std::string& model_path, double* padding);
+
 }  // namespace posereg::apps
 
 #endif  // POSEREG_APPS_SHARED_FLAGS_H_

@@ -52,19 +52,6 @@ std::vector<std::string> SplitCommas(const std::string& list) {
   return items;
 }
 
-bool FilterByName(const std::string& name, data::SampleFilter* filter) {
-  if (name == "paper") {
-    *filter = data::PaperTrainFilter();
-  } else if (name == "vk") {
-    *filter = data::VkTestFilter();
-  } else if (name == "viewpoint") {
-    *filter = data::SampleFilter();
-  } else {
-    return false;
-  }
-  return true;
-}
-
 struct StatsCommandOptions {
   std::string dataset;
   std::string out_json;
@@ -80,12 +67,12 @@ struct StatsCommandOptions {
       *error = "--dataset is required (see 'posereg stats --help')";
       return false;
     }
-    if (!FilterByName(FLAGS_train_filter, &stats.train_filter)) {
+    if (!data::SampleFilterByName(FLAGS_train_filter, &stats.train_filter)) {
       *error = "--train_filter='" + FLAGS_train_filter +
                "' is not one of paper, vk, viewpoint";
       return false;
     }
-    if (!FilterByName(FLAGS_test_filter, &stats.test_filter)) {
+    if (!data::SampleFilterByName(FLAGS_test_filter, &stats.test_filter)) {
       *error = "--test_filter='" + FLAGS_test_filter +
                "' is not one of paper, vk, viewpoint";
       return false;

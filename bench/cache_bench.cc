@@ -4,10 +4,21 @@
 //             model's own forward, nothing else);
 //   cache   = rows/s of the pipeline (first batch to last write: decoding,
 //             cropping, jitter, forward, HDF5 writes);
+//   command = rows/s of the whole command (setup: dataset listing, model
+//             loading, checks; then the pipeline);
 //   ratio   = per repeat, cache / mean of the bare rates measured just
 //             before and after it; median over the repeats whose two bare
 //             rates agree within 15% (median_stable_pair_ratio), and best
 //             cache / best bare (ratio). Target >= 0.85.
+//   ceiling = F / (F + I): the best ratio any overlap can reach when the
+//             bare forward already keeps every core busy, with F the bare
+//             forward's CPU time per row and I the input thread's (decode,
+//             crop, normalise). ceiling_at_decode_scale recomputes it with
+//             the JPEG decoded at 1/2, 1/4, 1/8 (libjpeg's DCT scaling,
+//             IMREAD_REDUCED_COLOR_*), from the decode costs of the
+//             "decode" line, which times cv::imdecode on the dataset's
+//             files at each scale (one thread, from memory) and the file
+//             read.
 // Models are random-weight networks saved with preprocessing metadata:
 // data/arch/vggm_small.json (96 x 96) and data/arch/vggm.json (224 x 224);
 // the dataset is rendered (src/render) as JPEG images of --image_size.
@@ -25,7 +36,11 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
+#include <iterator>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <random>
 #include <sstream>
 #include <string>
@@ -118,6 +133,84 @@ double LoadAverage() {
   return getloadavg(load, 1) == 1 ? load[0] : -1;
 }
 
+double ThreadCpuSeconds() {
+  timespec t;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return t.tv_sec + 1e-9 * t.tv_nsec;
+}
+
+// Rows/s after the first committed batch: the pipeline fill and the
+// network's first touch of its activations are one-time costs that a long
+// run amortises.
+double SteadyRowsPerSecond(const features::CacheBuildReport& report,
+                           int batch) {
+  const double seconds = report.run_seconds - report.first_commit_seconds;
+  return seconds > 0 && report.rows > batch ? (report.rows - batch) / seconds
+                                            : 0;
+}
+
+// Rows/s of the whole command: setup and pipeline.
+double CommandRowsPerSecond(const features::CacheBuildReport& report) {
+  const double seconds = report.setup_seconds + report.run_seconds;
+  return seconds > 0 ? report.rows_this_run() / seconds : 0;
+}
+
+// CPU milliseconds per image of reading the file, and of cv::imdecode at
+// each DCT scale (1, 2, 4, 8), on the calling thread, over `files`.
+struct DecodeCost {
+  double read_ms = 0;
+  std::map<int, double> decode_ms;  // scale -> ms per image
+  double pixels = 0;                // mean full-size pixels per image
+};
+
+DecodeCost MeasureDecodeCost(const std::vector<std::string>& files,
+                             int repeats) {
+  DecodeCost cost;
+  if (files.empty()) return cost;
+  std::vector<std::vector<uchar>> bytes(files.size());
+  double start = ThreadCpuSeconds();
+  for (size_t i = 0; i < files.size(); ++i) {
+    std::ifstream in(files[i], std::ios::binary);
+    bytes[i].assign(std::istreambuf_iterator<char>(in),
+                    std::istreambuf_iterator<char>());
+  }
+  cost.read_ms = 1e3 * (ThreadCpuSeconds() - start) / files.size();
+  const std::pair<int, int> scales[] = {{1, cv::IMREAD_COLOR},
+                                        {2, cv::IMREAD_REDUCED_COLOR_2},
+                                        {4, cv::IMREAD_REDUCED_COLOR_4},
+                                        {8, cv::IMREAD_REDUCED_COLOR_8}};
+  const int cv_threads = cv::getNumThreads();
+  cv::setNumThreads(1);  // as the cache's input thread decodes
+  for (const auto& [scale, flag] : scales) {
+    cv::Mat image;
+    double pixels = 0;
+    start = ThreadCpuSeconds();
+    for (int r = 0; r < repeats; ++r) {
+      for (const std::vector<uchar>& b : bytes) {
+        image = cv::imdecode(b, flag);
+        pixels += image.total();
+      }
+    }
+    cost.decode_ms[scale] =
+        1e3 * (ThreadCpuSeconds() - start) / (repeats * files.size());
+    if (scale == 1) cost.pixels = pixels / (repeats * files.size());
+  }
+  cv::setNumThreads(cv_threads);
+  return cost;
+}
+
+// The dataset's first `limit` JPEG files in path order.
+std::vector<std::string> JpegFiles(const std::string& root, size_t limit) {
+  std::vector<std::string> files;
+  for (const auto& entry : fs::recursive_directory_iterator(root)) {
+    if (entry.is_regular_file() && entry.path().extension() == ".jpg")
+      files.push_back(entry.path().string());
+  }
+  std::sort(files.begin(), files.end());
+  if (files.size() > limit) files.resize(limit);
+  return files;
+}
+
 int Main(int argc, char** argv) {
   const std::string dir =
       Flag(argc, argv, "dir",
@@ -161,6 +254,20 @@ int Main(int argc, char** argv) {
   if (!render::RenderDataset(ro, &stats, &error)) {
     std::fprintf(stderr, "render: %s\n", error.c_str());
     return 1;
+  }
+
+  // What decoding one image costs, at full and reduced DCT scale.
+  const DecodeCost decode = MeasureDecodeCost(JpegFiles(ro.out_dir, 240), 3);
+  {
+    nlohmann::json j;
+    j["bench"] = "decode";
+    j["image_size"] = image_size;
+    j["mean_pixels"] = decode.pixels;
+    j["read_cpu_ms_per_image"] = decode.read_ms;
+    for (const auto& [scale, ms] : decode.decode_ms)
+      j["decode_cpu_ms_per_image"][std::to_string(scale)] = ms;
+    std::printf("%s\n", j.dump().c_str());
+    std::fflush(stdout);
   }
 
   for (const std::string& name : models) {
@@ -209,7 +316,8 @@ int Main(int argc, char** argv) {
       // bare rates differ by more than 15% saw the machine change under it
       // (other jobs; this machine's forward rate also jumps between states)
       // and is reported but left out of the median.
-      std::vector<double> stable_ratios, stable_steady_ratios;
+      std::vector<double> stable_ratios, stable_steady_ratios,
+          stable_command_ratios;
       nlohmann::json pairs = nlohmann::json::array();
       Rate bare =
           BareForwardRate(model, layer, batch, small ? 40 : 6, bare_inputs);
@@ -230,27 +338,24 @@ int Main(int argc, char** argv) {
         const bool stable =
             std::abs(bare.rows_per_second - after.rows_per_second) <=
             0.15 * std::max(bare.rows_per_second, after.rows_per_second);
-        // Steady state: after the first committed batch (pipeline fill and
-        // the network's first touch of its activations: one-time costs that
-        // a long run amortises).
-        const double steady =
-            report.run_seconds > report.first_commit_seconds &&
-                    report.rows > batch
-                ? (report.rows - batch) /
-                      (report.run_seconds - report.first_commit_seconds)
-                : 0;
+        const double steady = SteadyRowsPerSecond(report, batch);
         const double steady_pair = mean_bare > 0 ? steady / mean_bare : 0;
+        const double command = CommandRowsPerSecond(report);
+        const double command_pair = mean_bare > 0 ? command / mean_bare : 0;
         pairs.push_back({{"bare_before", bare.rows_per_second},
                          {"cache", rate},
                          {"cache_steady", steady},
+                         {"command", command},
                          {"bare_after", after.rows_per_second},
                          {"ratio", pair},
                          {"steady_ratio", steady_pair},
+                         {"command_ratio", command_pair},
                          {"stable", stable}});
         pair_ratios.push_back(pair);
         if (stable) {
           stable_ratios.push_back(pair);
           stable_steady_ratios.push_back(steady_pair);
+          stable_command_ratios.push_back(command_pair);
         }
         for (const Rate& b : {bare, after}) {
           best_bare.rows_per_second =
@@ -268,19 +373,28 @@ int Main(int argc, char** argv) {
         }
         bare = after;
       }
-      std::sort(stable_ratios.begin(), stable_ratios.end());
-      std::sort(stable_steady_ratios.begin(), stable_steady_ratios.end());
-      std::sort(pair_ratios.begin(), pair_ratios.end());
+      auto median = [](std::vector<double> v) {
+        std::sort(v.begin(), v.end());
+        return v.empty() ? 0.0 : v[v.size() / 2];
+      };
       const features::CacheBuildReport& report = best_report;
-      // Steady state: after the first committed batch (one-time costs:
-      // warm-up forward, fresh memory), as in a long run.
-      const double steady =
-          report.run_seconds > report.first_commit_seconds &&
-                  report.rows > batch
-              ? (report.rows - batch) /
-                    (report.run_seconds - report.first_commit_seconds)
-              : 0;
+      const double steady = SteadyRowsPerSecond(report, batch);
       auto ratio = [](double a, double b) { return b > 0 ? a / b : 0.0; };
+      // The CPU ceiling (see the top of the file). decodes_per_row: one
+      // image per object in this dataset, decoded once for all its rows.
+      const double forward_cpu_ms = ratio(1e3, best_bare.rows_per_cpu_second);
+      const double input_cpu_ms =
+          ratio(1e3 * report.input_cpu_seconds, report.rows_this_run());
+      const double decodes_per_row =
+          ratio(static_cast<double>(report.objects), report.rows_this_run());
+      nlohmann::json ceiling_at_scale;
+      for (const auto& [scale, ms] : decode.decode_ms) {
+        const double input_ms =
+            std::max(0.0, input_cpu_ms +
+                              decodes_per_row * (ms - decode.decode_ms.at(1)));
+        ceiling_at_scale[std::to_string(scale)] =
+            ratio(forward_cpu_ms, forward_cpu_ms + input_ms);
+      }
       nlohmann::json j;
       j["bench"] = "cache";
       j["model"] = name;
@@ -297,14 +411,19 @@ int Main(int argc, char** argv) {
       j["bare_forward_rows_per_s"] = best_bare.rows_per_second;
       j["cache_rows_per_s"] = best_cache;
       j["ratio"] = ratio(best_cache, best_bare.rows_per_second);
-      j["median_pair_ratio"] = pair_ratios[pair_ratios.size() / 2];
+      j["median_pair_ratio"] = median(pair_ratios);
       j["stable_pairs"] = stable_ratios.size();
-      j["median_stable_pair_ratio"] =
-          stable_ratios.empty() ? 0.0 : stable_ratios[stable_ratios.size() / 2];
-      j["median_stable_steady_ratio"] =
-          stable_steady_ratios.empty()
-              ? 0.0
-              : stable_steady_ratios[stable_steady_ratios.size() / 2];
+      j["median_stable_pair_ratio"] = median(stable_ratios);
+      j["median_stable_steady_ratio"] = median(stable_steady_ratios);
+      j["median_stable_command_ratio"] = median(stable_command_ratios);
+      j["bare_cores_busy"] =
+          ratio(best_bare.rows_per_second, best_bare.rows_per_cpu_second);
+      j["forward_cpu_ms_per_row"] = forward_cpu_ms;
+      j["input_cpu_ms_per_row"] = input_cpu_ms;
+      j["decodes_per_row"] = decodes_per_row;
+      j["cpu_ceiling_ratio"] =
+          ratio(forward_cpu_ms, forward_cpu_ms + input_cpu_ms);
+      j["ceiling_at_decode_scale"] = ceiling_at_scale;
       j["pairs"] = pairs;
       j["steady_cache_rows_per_s"] = steady;
       j["steady_ratio"] = ratio(steady, best_bare.rows_per_second);

@@ -8,6 +8,7 @@
 #include <exception>
 #include <map>
 #include <sstream>
+#include <type_traits>
 
 #include "src/util/atomic_file.h"
 
@@ -154,14 +155,30 @@ bool ReadTensor(const HdfFile& file, const std::string& where,
     return false;
   }
   const std::string prefix = where + ": " + tensor_name + ": ";
-  std::vector<int64_t> shape;
-  const std::vector<T> data = ReadTyped<T>(file, dataset, &shape);
-  if (static_cast<int64_t>(data.size()) != expected.NumElements()) {
-    *error = prefix + "read " + std::to_string(data.size()) +
-             " values, expected " + std::to_string(expected.NumElements());
-    return false;
+  const int64_t n = expected.NumElements();
+  const T* data = nullptr;
+  std::vector<T> staged;
+  if constexpr (std::is_same_v<T, float>) {
+    if (expected.rank() > 0) {
+      // Straight into the tensor (the shape is checked): no staging copy of
+      // VGG-M's 300 MB of fc6 weights. On a non-finite value the tensor is
+      // left holding the file's values, and the load fails.
+      value->Resize(expected);
+      file.ReadRowsFloat(dataset, 0, expected[0], value->data());
+      data = value->data();
+    }
   }
-  for (size_t i = 0; i < data.size(); ++i) {
+  if (data == nullptr) {
+    std::vector<int64_t> shape;
+    staged = ReadTyped<T>(file, dataset, &shape);
+    if (static_cast<int64_t>(staged.size()) != n) {
+      *error = prefix + "read " + std::to_string(staged.size()) +
+               " values, expected " + std::to_string(n);
+      return false;
+    }
+    data = staged.data();
+  }
+  for (int64_t i = 0; i < n; ++i) {
     if (!std::isfinite(data[i])) {
       std::ostringstream s;
       s << prefix << "element " << i << " is " << data[i]
@@ -170,8 +187,10 @@ bool ReadTensor(const HdfFile& file, const std::string& where,
       return false;
     }
   }
-  value->Resize(expected);
-  std::copy(data.begin(), data.end(), value->data());
+  if (data == staged.data()) {
+    value->Resize(expected);
+    std::copy(staged.begin(), staged.end(), value->data());
+  }
   return true;
 }
 
@@ -433,7 +452,9 @@ std::unique_ptr<NetworkT<T>> LoadNetwork(const HdfFile& file,
     }
     spec = cut;
   }
-  auto net = std::make_unique<NetworkT<T>>(spec);
+  // LoadNetworkWeights reads every parameter and buffer (it fails on a
+  // missing one), so nothing of the initial values would survive.
+  auto net = std::make_unique<NetworkT<T>>(spec, NetworkT<T>::Init::kZeros);
   LoadOptions options;
   options.allow_extra_tensors = !last_layer.empty();
   if (!LoadNetworkWeights(file, group, net.get(), error, options))

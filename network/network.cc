@@ -62,7 +62,7 @@ void InitializeParameter(ParameterT<T>* p, std::mt19937_64* rng) {
 }  // namespace
 
 template <typename T>
-NetworkT<T>::NetworkT(const ArchitectureSpec& spec) : spec_(spec) {
+NetworkT<T>::NetworkT(const ArchitectureSpec& spec, Init init) : spec_(spec) {
   std::vector<Shape> shapes;
   std::string error;
   CHECK(InferShapes(spec_, &shapes, &error)) << error;
@@ -108,7 +108,7 @@ NetworkT<T>::NetworkT(const ArchitectureSpec& spec) : spec_(spec) {
     }
     for (auto& b : layer->buffers()) buffers_.push_back(&b);
   }
-  InitializeParameters(spec_.seed);
+  if (init == Init::kFromSeed) InitializeParameters(spec_.seed);
   SetSeed(spec_.seed);
 }
 

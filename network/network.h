@@ -46,9 +46,17 @@ namespace posereg::network {
 template <typename T>
 class NetworkT {
  public:
+  // What the constructor puts in the parameters and buffers.
+  enum class Init {
+    kFromSeed,  // per their InitSpec, from spec.seed
+    // Zeros, for a network whose every parameter and buffer is about to be
+    // read from a file (LoadNetwork): drawing VGG-M's 100 M random values
+    // only to overwrite them took a third of `posereg cache`'s start-up.
+    kZeros,
+  };
   // `spec` must be valid (as produced by ParseArchitecture or PoseHeadSpec);
-  // CHECK-fails otherwise. Parameters are initialised from spec.seed.
-  explicit NetworkT(const ArchitectureSpec& spec);
+  // CHECK-fails otherwise.
+  explicit NetworkT(const ArchitectureSpec& spec, Init init = Init::kFromSeed);
   // Parse + build; on bad input returns null and one line in *error.
   static std::unique_ptr<NetworkT> FromJson(const nlohmann::json& json,
                                             const std::string& source,

@@ -107,6 +107,11 @@ class Shape {
 
 namespace internal {
 void CountTensorAllocation();
+// Asks the kernel for transparent huge pages over the 2 MB-aligned part of
+// a large fresh allocation: first touching memory is slow on this class of
+// machine (one page fault per 4 KiB; VGG-M's 300 MB of fc6 weights took
+// 0.94 s to touch, 0.51 s with huge pages). Small blocks are left alone.
+void AdviseHugePages(void* p, std::size_t bytes);
 struct AlignedFree {
   void operator()(void* p) const { std::free(p); }
 };
@@ -191,6 +196,7 @@ class TensorT {
       const std::size_t bytes = sizeof(T) * n + kTensorAlignment;
       void* p = std::calloc(bytes, 1);
       CHECK(p != nullptr) << "out of memory allocating " << bytes << " bytes";
+      internal::AdviseHugePages(p, bytes);
       storage_.reset(p);
       const std::uintptr_t address = reinterpret_cast<std::uintptr_t>(p);
       data_ = reinterpret_cast<T*>((address + kTensorAlignment - 1) /

@@ -419,6 +419,19 @@ SampleFilter PaperTrainFilter() {
   return filter;
 }
 
+bool SampleFilterByName(const std::string& name, SampleFilter* filter) {
+  if (name == "viewpoint") {
+    *filter = SampleFilter();
+  } else if (name == "paper") {
+    *filter = PaperTrainFilter();
+  } else if (name == "vk") {
+    *filter = VkTestFilter();
+  } else {
+    return false;
+  }
+  return true;
+}
+
 bool ListSamples(const Dataset& dataset, const SampleFilter& filter,
                  std::vector<ObjectSample>* samples, std::string* error,
                  SkipCounter* skipped, bool drop_missing_splits) {

@@ -130,6 +130,11 @@ SampleFilter VkTestFilter();
 // have all three splits: see drop_missing_splits below.
 SampleFilter PaperTrainFilter();
 
+// The filter a command-line name selects: "viewpoint" (every object with a
+// viewpoint, the SampleFilter defaults), "paper" (PaperTrainFilter) or "vk"
+// (VkTestFilter, splits included); false for any other name.
+bool SampleFilterByName(const std::string& name, SampleFilter* filter);
+
 // One annotated object, flat: what the feature-caching tool consumes.
 struct ObjectSample {
   std::string image_path;  // Images/<cls>_<source>/<filename> (see above)

@@ -151,19 +151,6 @@ std::string ClassList(const std::vector<int>& ids) {
   return out;
 }
 
-bool FilterByName(const std::string& name, data::SampleFilter* filter) {
-  if (name == "viewpoint") {
-    *filter = data::SampleFilter();
-  } else if (name == "paper") {
-    *filter = data::PaperTrainFilter();
-  } else if (name == "vk") {
-    *filter = data::VkTestFilter();
-  } else {
-    return false;
-  }
-  return true;
-}
-
 ReasonCounts FromSkipCounter(const data::SkipCounter& counter) {
   ReasonCounts out;
   for (const auto& [reason, n] : counter.counts()) out.counts[reason] = n;
@@ -410,7 +397,7 @@ std::string CacheBuildOptions::Check() const {
   if (out.empty()) return "--out is required";
   if (layer.empty()) return "--layer must name a layer";
   data::SampleFilter unused;
-  if (!FilterByName(filter, &unused)) {
+  if (!data::SampleFilterByName(filter, &unused)) {
     return "--filter='" + filter + "' is not one of viewpoint, paper, vk";
   }
   if (batch_size < 1 || batch_size > 65536) {
@@ -577,7 +564,7 @@ bool BuildFeatureCache(const CacheBuildOptions& options,
   if (!data::LoadDataset(options.dataset, dataset_options, &dataset, error))
     return false;
   data::SampleFilter filter;
-  FilterByName(options.filter, &filter);
+  data::SampleFilterByName(options.filter, &filter);
   if (!options.split.empty()) filter.splits = {options.split};
   filter.class_ids = options.class_ids;
   std::vector<data::ObjectSample> objects;

@@ -39,19 +39,6 @@ struct Sample {
   int head = 0;  // index into the model's heads
 };
 
-bool FilterByName(const std::string& name, data::SampleFilter* filter) {
-  if (name == "viewpoint") {
-    *filter = data::SampleFilter();
-  } else if (name == "paper") {
-    *filter = data::PaperTrainFilter();
-  } else if (name == "vk") {
-    *filter = data::VkTestFilter();
-  } else {
-    return false;
-  }
-  return true;
-}
-
 // The settings that change the result, so that a checkpoint from other
 // settings is not resumed.
 std::string Fingerprint(const FinetuneOptions& o, int64_t samples) {
@@ -151,7 +138,7 @@ bool FinetuneOptions::Check(std::string* error) const {
   if (heads.empty()) return fail("--heads is required (from posereg fit)");
   if (out_dir.empty()) return fail("--out is required (output directory)");
   data::SampleFilter f;
-  if (!FilterByName(filter, &f)) {
+  if (!data::SampleFilterByName(filter, &f)) {
     return fail("--filter: unknown value '" + filter +
                 "' (viewpoint, paper, vk)");
   }
@@ -233,7 +220,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     if (!data::LoadDataset(o.dataset, dataset_options, &dataset, error))
       return false;
     data::SampleFilter filter;
-    FilterByName(o.filter, &filter);
+    data::SampleFilterByName(o.filter, &filter);
     if (!o.split.empty()) filter.splits = {o.split};
     for (const auto& [class_id, h] : head_of_class)
       filter.class_ids.push_back(class_id);

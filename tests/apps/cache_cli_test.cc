@@ -26,6 +26,7 @@
 #include "src/features/feature_cache.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
+#include "tests/cli_test_util.h"
 
 namespace posereg::apps {
 namespace {
@@ -53,16 +54,9 @@ std::string ReadText(const std::string& path) {
 // Runs a shell command; stdout and stderr kept apart.
 Result RunShell(const std::string& shell_command, const std::string& dir) {
   const std::string err_path = dir + "/stderr.txt";
-  const std::string command = shell_command + " 2>'" + err_path + "'";
   Result r;
-  FILE* pipe = popen(command.c_str(), "r");
-  if (!pipe) return r;
-  char buffer[4096];
-  size_t n;
-  while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0)
-    r.out.append(buffer, n);
-  const int status = pclose(pipe);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.exit_code = posereg::test_util::RunShell(
+      shell_command + " 2>'" + err_path + "'", &r.out);
   r.err = ReadText(err_path);
   return r;
 }

@@ -17,6 +17,8 @@
 #include <string>
 #include <vector>
 
+#include "tests/cli_test_util.h"
+
 namespace posereg::apps {
 namespace {
 
@@ -44,19 +46,7 @@ RunResult RunPosereg(const std::string& args) {
   close(fd);
   const std::string command = "timeout 60 '" + std::string(POSEREG_BIN) + "' " +
                               args + " 2>'" + err_path + "'";
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) {
-    ADD_FAILURE() << "popen failed: " << command;
-    std::remove(err_path);
-    return result;
-  }
-  char buffer[4096];
-  size_t n;
-  while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0) {
-    result.out.append(buffer, n);
-  }
-  const int status = pclose(pipe);
-  result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  result.exit_code = posereg::test_util::RunShell(command, &result.out);
   std::ifstream err(err_path);
   std::stringstream err_text;
   err_text << err.rdbuf();

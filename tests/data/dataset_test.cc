@@ -246,6 +246,29 @@ TEST_F(DatasetTest, VkFilterOnTrainSplitDropsAllZeroDifficultAndFlags) {
   EXPECT_THAT(Ids(test), ElementsAre("2009_000004_1"));
 }
 
+// The command-line names select the same objects as the filters they name.
+TEST_F(DatasetTest, FilterNamesSelectTheirFilters) {
+  const Dataset dataset = Load();
+  SampleFilter filter;
+  filter.splits = {"pascal_train"};
+  ASSERT_TRUE(SampleFilterByName("vk", &filter));
+  EXPECT_EQ(Ids(ListSamples(dataset, filter)),
+            Ids(ListSamples(dataset, VkTestFilter())));
+  ASSERT_TRUE(SampleFilterByName("paper", &filter));
+  EXPECT_EQ(Ids(ListSamples(dataset, filter)),
+            Ids(ListSamples(dataset, PaperTrainFilter())));
+  ASSERT_TRUE(SampleFilterByName("viewpoint", &filter));
+  EXPECT_EQ(Ids(ListSamples(dataset, filter)),
+            Ids(ListSamples(dataset, SampleFilter())));
+  // "viewpoint" keeps objects that "paper" drops (truncated, occluded).
+  EXPECT_GT(ListSamples(dataset, filter).size(),
+            ListSamples(dataset, PaperTrainFilter()).size());
+
+  filter = VkTestFilter();
+  EXPECT_FALSE(SampleFilterByName("VK", &filter));
+  EXPECT_FALSE(SampleFilterByName("", &filter));
+  EXPECT_EQ(filter.splits, VkTestFilter().splits);  // left as it was
+}
 TEST_F(DatasetTest, ClassSourceAndSizeOptions) {
   DatasetOptions options;
   options.classes = {"bus"};

@@ -15,6 +15,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <string>
 
+#include "tests/cli_test_util.h"
+
 namespace {
 
 using testing::HasSubstr;
@@ -25,18 +27,9 @@ struct Result {
 };
 
 Result RunPosereg(const std::string& arguments) {
-  const std::string command =
-      std::string(POSEREG_BIN) + " eval " + arguments + " 2>&1";
   Result result;
-  FILE* pipe = popen(command.c_str(), "r");
-  if (pipe == nullptr) return result;
-  std::array<char, 4096> buffer;
-  size_t n;
-  while ((n = fread(buffer.data(), 1, buffer.size(), pipe)) > 0) {
-    result.output.append(buffer.data(), n);
-  }
-  const int status = pclose(pipe);
-  result.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  result.exit_code =
+      posereg::test_util::RunPosereg("eval " + arguments, &result.output);
   return result;
 }
 

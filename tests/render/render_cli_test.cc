@@ -11,6 +11,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "tests/cli_test_util.h"
+
 namespace {
 
 namespace fs = std::filesystem;
@@ -21,17 +23,8 @@ struct Result {
 };
 
 Result RunRender(const std::string& args) {
-  const std::string command =
-      std::string(POSEREG_BIN) + " render " + args + " 2>&1";
   Result r{-1, ""};
-  FILE* pipe = ::popen(command.c_str(), "r");
-  if (!pipe) return r;
-  char buffer[4096];
-  size_t n;
-  while ((n = std::fread(buffer, 1, sizeof(buffer), pipe)) > 0)
-    r.output.append(buffer, n);
-  const int status = ::pclose(pipe);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.exit_code = posereg::test_util::RunPosereg("render " + args, &r.output);
   return r;
 }
 

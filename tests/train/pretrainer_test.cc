@@ -17,6 +17,7 @@
 #include "network/model_file.h"
 #include "src/util/atomic_file.h"
 #include "src/util/progress.h"
+#include "tests/cli_test_util.h"
 
 namespace posereg::train {
 namespace {
@@ -47,17 +48,7 @@ constexpr char kTinyArchitecture[] = R"({
 })";
 
 int RunCommand(const std::string& args, std::string* output) {
-  const std::string command =
-      "timeout 120 '" + std::string(POSEREG_BIN) + "' " + args + " 2>&1";
-  FILE* pipe = popen(command.c_str(), "r");
-  if (!pipe) return -1;
-  char buffer[4096];
-  size_t n;
-  output->clear();
-  while ((n = fread(buffer, 1, sizeof(buffer), pipe)) > 0)
-    output->append(buffer, n);
-  const int status = pclose(pipe);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return test_util::RunPosereg(args, output, /*timeout_seconds=*/120);
 }
 
 class PretrainerTest : public ::testing::Test {
