@@ -6,6 +6,7 @@
 #include <string>
 
 #include "apps/command.h"
+#include "src/util/openmp_wait_policy.h"
 
 namespace posereg::apps {
 namespace {
@@ -48,6 +49,9 @@ int main(int argc, char** argv) {
     return 2;
   }
   std::string name = argv[1];
+  // posereg cache decodes JPEGs on a thread beside the OpenMP forward pass:
+  // it runs with waiting OpenMP threads asleep (src/util/openmp_wait_policy.h).
+  if (name == "cache") posereg::util::ReexecWithPassiveOpenMpWait(argv);
   if (name == "--help" || name == "-h") name = "help";
   if (name == "--version") name = "version";
   for (const auto& command : CommandRegistry()) {

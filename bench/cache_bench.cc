@@ -51,6 +51,7 @@
 #include "network/network.h"
 #include "src/features/cache_builder.h"
 #include "src/render/dataset_generator.h"
+#include "src/util/openmp_wait_policy.h"
 
 namespace posereg::bench {
 namespace {
@@ -406,6 +407,7 @@ int Main(int argc, char** argv) {
       j["rows"] = report.rows;
       j["repeats"] = repeats;
       j["bare_inputs"] = bare_inputs;
+      j["omp_wait_policy"] = util::OpenMpWaitPolicy();
       j["load_before"] = load_before;
       j["load_after"] = LoadAverage();
       j["bare_forward_rows_per_s"] = best_bare.rows_per_second;
@@ -443,4 +445,9 @@ int Main(int argc, char** argv) {
 }  // namespace
 }  // namespace posereg::bench
 
-int main(int argc, char** argv) { return posereg::bench::Main(argc, argv); }
+int main(int argc, char** argv) {
+  // As `posereg cache` runs (apps/main.cc), for both the cache and the bare
+  // forward; OMP_WAIT_POLICY=active in the environment measures the other.
+  posereg::util::ReexecWithPassiveOpenMpWait(argv);
+  return posereg::bench::Main(argc, argv);
+}

@@ -26,6 +26,7 @@
 #include "network/network.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
+#include "src/util/openmp_wait_policy.h"
 #include "src/util/progress.h"
 
 namespace posereg::features {
@@ -539,6 +540,7 @@ nlohmann::json CacheBuildReport::ToJson() const {
   j["run_cpu_seconds"] = run_cpu_seconds;
   j["first_forward_seconds"] = first_forward_seconds;
   j["first_commit_seconds"] = first_commit_seconds;
+  j["omp_wait_policy"] = omp_wait_policy;
   j["rows_per_second"] = rows_per_second();
   return j;
 }
@@ -550,6 +552,7 @@ bool BuildFeatureCache(const CacheBuildOptions& options,
   const Clock::time_point setup_start = Clock::now();
   *report = CacheBuildReport();
   report->out = options.out;
+  report->omp_wait_policy = util::OpenMpWaitPolicy();
   const std::string problem = options.Check();
   if (!problem.empty()) {
     *error = problem;

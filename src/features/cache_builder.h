@@ -124,6 +124,9 @@ struct CacheBuildReport {
   double first_forward_seconds = 0;
   // From the start of the pipeline to the first committed batch.
   double first_commit_seconds = 0;
+  // OMP_WAIT_POLICY as this process runs with it (see
+  // src/util/openmp_wait_policy.h; "default" when unset).
+  std::string omp_wait_policy;
 
   int64_t rows_this_run() const { return rows - resumed_rows; }
   double rows_per_second() const {

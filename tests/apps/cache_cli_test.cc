@@ -340,6 +340,28 @@ TEST_F(CacheCliTest, CtrlCKeepsAResumablePartialFile) {
   EXPECT_EQ(features::ReadFeatureCache(out).num_samples, 216);
 }
 
+// posereg cache re-executes itself with OMP_WAIT_POLICY=passive unless the
+// environment sets a policy (src/util/openmp_wait_policy.h); the arguments
+// survive the exec, and the policy does not change the features.
+TEST_F(CacheCliTest, RunsWithPassiveOpenMpWaitUnlessTheUserSetsOne) {
+  const std::string binary = "timeout 300 '" + std::string(POSEREG_BIN) + "' ";
+  const std::string passive = dir_ + "/passive.h5";
+  Result r = RunShell("env -u OMP_WAIT_POLICY " + binary + "cache " +
+                          Common() + " --augment=flip --out=" + passive,
+                      dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(ReportOf(r)["omp_wait_policy"], "passive");
+  EXPECT_EQ(ReportOf(r)["rows"], 24);
+
+  const std::string active = dir_ + "/active.h5";
+  r = RunShell("env OMP_WAIT_POLICY=active " + binary + "cache " + Common() +
+                   " --augment=flip --out=" + active,
+               dir_);
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_EQ(ReportOf(r)["omp_wait_policy"], "active");
+  EXPECT_EQ(RawBytes(passive, "/features"), RawBytes(active, "/features"));
+}
+
 TEST_F(CacheCliTest, MaxBatchesStopsWithStatusThree) {
   const std::string out = dir_ + "/stopped.h5";
   Result r = RunPosereg(
