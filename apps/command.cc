@@ -1,5 +1,8 @@
 #include "apps/command.h"
 
+#include <gflags/gflags.h>
+#include <glog/logging.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
@@ -7,9 +10,6 @@
 #include <map>
 #include <set>
 #include <sstream>
-
-#include <gflags/gflags.h>
-#include <glog/logging.h>
 
 // Flags every command accepts; kept here so that --help shows them once.
 DEFINE_int32(threads, 0, "Worker threads (0: all cores)");
@@ -21,7 +21,9 @@ namespace {
 bool SameFile(const std::string& a, const std::string& b) {
   // gflags records the file as the compiler saw it; compare by basename so
   // that relative and absolute spellings agree.
-  auto base = [](const std::string& s) { return s.substr(s.find_last_of('/') + 1); };
+  auto base = [](const std::string& s) {
+    return s.substr(s.find_last_of('/') + 1);
+  };
   return base(a) == base(b);
 }
 
@@ -42,9 +44,10 @@ bool IsShared(const gflags::CommandLineFlagInfo& info, const Command& command) {
   return it != SharedFlags().end() && it->second.count(info.name) > 0;
 }
 
-bool FlagBelongs(const gflags::CommandLineFlagInfo& info, const Command& command) {
-  return SameFile(info.filename, command.source) || SameFile(info.filename, __FILE__) ||
-         IsShared(info, command);
+bool FlagBelongs(const gflags::CommandLineFlagInfo& info,
+                 const Command& command) {
+  return SameFile(info.filename, command.source) ||
+         SameFile(info.filename, __FILE__) || IsShared(info, command);
 }
 
 void PrintHelp(const Command& command) {
@@ -57,8 +60,10 @@ void PrintHelp(const Command& command) {
     if (!FlagBelongs(f, command)) continue;
     std::ostringstream& out =
         SameFile(f.filename, __FILE__) && !IsShared(f, command) ? common : own;
-    out << "  --" << f.name << " (" << f.description << ")\n      type: " << f.type
-        << "  default: " << (f.type == "string" ? "\"" + f.default_value + "\"" : f.default_value)
+    out << "  --" << f.name << " (" << f.description
+        << ")\n      type: " << f.type << "  default: "
+        << (f.type == "string" ? "\"" + f.default_value + "\""
+                               : f.default_value)
         << "\n";
   }
   if (!own.str().empty()) std::cout << "\nFlags:\n" << own.str();
@@ -75,11 +80,13 @@ std::vector<Command>& CommandRegistry() {
 CommandRegistrar::CommandRegistrar(Command command) {
   auto& registry = CommandRegistry();
   registry.push_back(std::move(command));
-  std::stable_sort(registry.begin(), registry.end(),
-                   [](const Command& a, const Command& b) { return a.order < b.order; });
+  std::stable_sort(
+      registry.begin(), registry.end(),
+      [](const Command& a, const Command& b) { return a.order < b.order; });
 }
 
-SharedFlagsRegistrar::SharedFlagsRegistrar(const char* command, std::vector<std::string> flags) {
+SharedFlagsRegistrar::SharedFlagsRegistrar(const char* command,
+                                           std::vector<std::string> flags) {
   SharedFlags()[command].insert(flags.begin(), flags.end());
 }
 
@@ -87,7 +94,8 @@ std::string CommandList() {
   std::ostringstream out;
   out << "Commands:\n";
   for (const Command& c : CommandRegistry()) {
-    out << "  " << c.name << std::string(c.name.size() < 14 ? 14 - c.name.size() : 1, ' ')
+    out << "  " << c.name
+        << std::string(c.name.size() < 14 ? 14 - c.name.size() : 1, ' ')
         << c.summary << "\n";
   }
   return out.str();
@@ -98,20 +106,22 @@ int Fail(const std::string& message) {
   return 1;
 }
 
-void ParseCommandFlags(const std::string& command_name, int* argc, char*** argv) {
+void ParseCommandFlags(const std::string& command_name, int* argc,
+                       char*** argv) {
   const Command* command = Find(command_name);
   CHECK(command != nullptr) << "unregistered command " << command_name;
   for (int i = 1; i < *argc; ++i) {
     std::string arg = (*argv)[i];
-    if (arg == "--help" || arg == "-help" || arg == "-h" || arg == "--helpfull") {
+    if (arg == "--help" || arg == "-help" || arg == "-h" ||
+        arg == "--helpfull") {
       PrintHelp(*command);
       std::exit(0);
     }
     if (arg == "--") break;
     if (arg.rfind('-', 0) != 0) {
-      std::cerr << "posereg " << command_name << ": unexpected argument '" << arg
-                << "' (flags are written --name=value; see 'posereg " << command_name
-                << " --help')" << std::endl;
+      std::cerr << "posereg " << command_name << ": unexpected argument '"
+                << arg << "' (flags are written --name=value; see 'posereg "
+                << command_name << " --help')" << std::endl;
       std::exit(2);
     }
     std::string name = arg.substr(arg.rfind("--", 0) == 0 ? 2 : 1);
@@ -123,8 +133,9 @@ void ParseCommandFlags(const std::string& command_name, int* argc, char*** argv)
               info.type == "bool";
     }
     if (!known || !FlagBelongs(info, *command)) {
-      std::cerr << "posereg " << command_name << ": unknown flag --" << name << " (see 'posereg "
-                << command_name << " --help' for its flags)" << std::endl;
+      std::cerr << "posereg " << command_name << ": unknown flag --" << name
+                << " (see 'posereg " << command_name
+                << " --help' for its flags)" << std::endl;
       std::exit(2);
     }
     // A non-boolean flag given as "--name value" takes the next argument.

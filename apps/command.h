@@ -16,11 +16,11 @@ using CommandFn = std::function<int(int argc, char** argv)>;
 
 struct Command {
   std::string name;
-  std::string summary;   // one line for `posereg help`
-  std::string usage;     // shown above the flag list in --help
-  std::string source;    // __FILE__ of the defining file: owns the flags
+  std::string summary;  // one line for `posereg help`
+  std::string usage;    // shown above the flag list in --help
+  std::string source;   // __FILE__ of the defining file: owns the flags
   CommandFn run;
-  int order = 0;         // position in `posereg help`
+  int order = 0;  // position in `posereg help`
 };
 
 std::vector<Command>& CommandRegistry();
@@ -55,13 +55,13 @@ std::string CommandList();
 
 #define POSEREG_CONCAT_INNER(a, b) a##b
 #define POSEREG_CONCAT(a, b) POSEREG_CONCAT_INNER(a, b)
-#define POSEREG_COMMAND(order, name, summary, usage, fn)               \
-  static ::posereg::apps::CommandRegistrar POSEREG_CONCAT(            \
-      posereg_command_registrar_, __LINE__)(::posereg::apps::Command{ \
-      name, summary, usage, __FILE__, fn, order})
+#define POSEREG_COMMAND(order, name, summary, usage, fn)   \
+  static ::posereg::apps::CommandRegistrar POSEREG_CONCAT( \
+      posereg_command_registrar_, __LINE__)(               \
+      ::posereg::apps::Command{name, summary, usage, __FILE__, fn, order})
 
-#define POSEREG_SHARED_FLAGS(command, ...)                             \
-  static ::posereg::apps::SharedFlagsRegistrar POSEREG_CONCAT(         \
+#define POSEREG_SHARED_FLAGS(command, ...)                     \
+  static ::posereg::apps::SharedFlagsRegistrar POSEREG_CONCAT( \
       posereg_shared_flags_registrar_, __LINE__)(command, {__VA_ARGS__})
 
 #endif  // POSEREG_APPS_COMMAND_H_

@@ -14,14 +14,14 @@
 //               (from the Ceres heads), fine-tuned with flip test-time
 //               augmentation
 // Every step resumes: rerunning the demo after an interruption continues.
+#include <gflags/gflags.h>
+
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <iostream>
 #include <string>
 #include <vector>
-
-#include <gflags/gflags.h>
 
 #include "apps/command.h"
 #include "apps/shared_flags.h"
@@ -35,11 +35,13 @@
 #include "src/util/atomic_file.h"
 
 DECLARE_bool(quiet);  // common flag (apps/command.cc)
-DEFINE_bool(tiny, false,
-            "A scaled-down demo (3 categories, few images and iterations) for tests");
-DEFINE_string(test_poses, "",
-              "Test poses CSV (default: ../shared/data/pascal3d/voc12val_easy_poses.csv "
-              "when present, else real-like sampled poses)");
+DEFINE_bool(
+    tiny, false,
+    "A scaled-down demo (3 categories, few images and iterations) for tests");
+DEFINE_string(
+    test_poses, "",
+    "Test poses CSV (default: ../shared/data/pascal3d/voc12val_easy_poses.csv "
+    "when present, else real-like sampled poses)");
 
 namespace posereg::apps {
 namespace {
@@ -52,13 +54,15 @@ double Seconds(Clock::time_point since) {
 
 std::string DefaultModel() {
   const char* data_dir = std::getenv("POSEREG_DATA_DIR");
-  return std::string(data_dir ? data_dir : POSEREG_SOURCE_DIR "/data") + "/models/vggm_small.h5";
+  return std::string(data_dir ? data_dir : POSEREG_SOURCE_DIR "/data") +
+         "/models/vggm_small.h5";
 }
 
 std::string DefaultPoseList() {
   const char* shared = std::getenv("POSEREG_SHARED_DIR");
-  const std::string path = std::string(shared ? shared : POSEREG_SOURCE_DIR "/../shared") +
-                           "/data/pascal3d/voc12val_easy_poses.csv";
+  const std::string path =
+      std::string(shared ? shared : POSEREG_SOURCE_DIR "/../shared") +
+      "/data/pascal3d/voc12val_easy_poses.csv";
   return util::FileExists(path) ? path : "";
 }
 
@@ -80,8 +84,9 @@ int RunDemo(int argc, char** argv) {
                 " not found (the default network ships in data/models/; see "
                 "data/models/README.md, or give --model=)");
   }
-  const Scale scale = FLAGS_tiny ? Scale{"car,chair,bus", 300, 60, 40, "256,64", 50, 150, 1}
-                                 : Scale{"all", 240, 80, 60, "1024,256", 50, 150, 2};
+  const Scale scale =
+      FLAGS_tiny ? Scale{"car,chair,bus", 300, 60, 40, "256,64", 50, 150, 1}
+                 : Scale{"all", 240, 80, 60, "1024,256", 50, 150, 2};
   std::string pose_list = FLAGS_test_poses;
   if (pose_list.empty() && !FLAGS_tiny) pose_list = DefaultPoseList();
   std::string error;
@@ -97,52 +102,66 @@ int RunDemo(int argc, char** argv) {
   std::vector<Step> steps = {
       {"render training images (real-like poses)",
        {"render", "--out=" + data, "--classes=" + scale.classes,
-        "--images_per_class=" + std::to_string(scale.train_per_class), "--sampler=real",
-        "--size=128", "--split=train", "--source=imagenet", "--seed=1", quiet}},
+        "--images_per_class=" + std::to_string(scale.train_per_class),
+        "--sampler=real", "--size=128", "--split=train", "--source=imagenet",
+        "--seed=1", quiet}},
       {"render a uniformly sampled set",
        {"render", "--out=" + data, "--classes=" + scale.classes,
-        "--images_per_class=" + std::to_string(scale.uniform_per_class), "--sampler=uniform",
-        "--size=128", "--split=train", "--source=synthetic", "--seed=2", quiet}},
-      {pose_list.empty() ? "render the test set (real-like poses)"
-                         : "render the test set at the PASCAL3D+ val poses of " + pose_list,
+        "--images_per_class=" + std::to_string(scale.uniform_per_class),
+        "--sampler=uniform", "--size=128", "--split=train",
+        "--source=synthetic", "--seed=2", quiet}},
+      {pose_list.empty()
+           ? "render the test set (real-like poses)"
+           : "render the test set at the PASCAL3D+ val poses of " + pose_list,
        pose_list.empty()
-           ? std::vector<std::string>{"render", "--out=" + data, "--classes=" + scale.classes,
-                                      "--images_per_class=" + std::to_string(scale.test_per_class),
-                                      "--sampler=real", "--size=128", "--split=val",
-                                      "--source=pascal", "--seed=3", quiet}
-           : std::vector<std::string>{"render", "--out=" + data, "--classes=" + scale.classes,
-                                      "--pose_list=" + pose_list, "--size=128", "--split=val",
-                                      "--source=pascal", "--seed=3", quiet}},
+           ? std::vector<std::string>{"render", "--out=" + data,
+                                      "--classes=" + scale.classes,
+                                      "--images_per_class=" +
+                                          std::to_string(scale.test_per_class),
+                                      "--sampler=real", "--size=128",
+                                      "--split=val", "--source=pascal",
+                                      "--seed=3", quiet}
+           : std::vector<std::string>{"render", "--out=" + data,
+                                      "--classes=" + scale.classes,
+                                      "--pose_list=" + pose_list, "--size=128",
+                                      "--split=val", "--source=pascal",
+                                      "--seed=3", quiet}},
       {"cache training features (fc6, flip augmentation)",
-       {"cache", "--dataset=" + data, "--split=imagenet_train+synthetic_train", "--model=" + model,
-        "--layer=fc6", "--augment=flip", "--out=" + out + "/train_fc6.h5", quiet}},
+       {"cache", "--dataset=" + data, "--split=imagenet_train+synthetic_train",
+        "--model=" + model, "--layer=fc6", "--augment=flip",
+        "--out=" + out + "/train_fc6.h5", quiet}},
       {"cache test features",
-       {"cache", "--dataset=" + data, "--split=pascal_val", "--filter=vk", "--model=" + model,
-        "--layer=fc6", "--augment=flip", "--out=" + out + "/test_fc6.h5", quiet}},
+       {"cache", "--dataset=" + data, "--split=pascal_val", "--filter=vk",
+        "--model=" + model, "--layer=fc6", "--augment=flip",
+        "--out=" + out + "/test_fc6.h5", quiet}},
       {"fit one head per category (ceres_lbfgs, MSE warm start then geodesic)",
        {"fit", "--cache=" + out + "/train_fc6.h5", "--solver=ceres_lbfgs",
-        "--hidden=" + scale.hidden, "--stage1_iterations=" + std::to_string(scale.stage1_iterations),
-        "--stage2_iterations=" + std::to_string(scale.stage2_iterations), "--log_every=10",
-        "--out=" + out + "/heads.h5", seed, quiet}},
+        "--hidden=" + scale.hidden,
+        "--stage1_iterations=" + std::to_string(scale.stage1_iterations),
+        "--stage2_iterations=" + std::to_string(scale.stage2_iterations),
+        "--log_every=10", "--out=" + out + "/heads.h5", seed, quiet}},
       // The paper's first-order solver on the same cache, for comparison:
       // on this small training set its mini-batch noise generalises better
       // than a full-batch Ceres solve (docs/solvers.md).
       {"fit the same heads with Adam, for comparison",
-       {"fit", "--cache=" + out + "/train_fc6.h5", "--solver=adam", "--hidden=" + scale.hidden,
-        "--log_every=10", "--out=" + out + "/heads_adam.h5", seed, quiet}},
+       {"fit", "--cache=" + out + "/train_fc6.h5", "--solver=adam",
+        "--hidden=" + scale.hidden, "--log_every=10",
+        "--out=" + out + "/heads_adam.h5", seed, quiet}},
       {"fine-tune features and heads end to end (SGD)",
-       {"finetune", "--dataset=" + data, "--split=imagenet_train+synthetic_train",
-        "--model=" + model, "--heads=" + out + "/heads.h5", "--out=" + out + "/finetuned",
-        "--finetune_epochs=" + std::to_string(scale.finetune_epochs), seed, quiet}},
+       {"finetune", "--dataset=" + data,
+        "--split=imagenet_train+synthetic_train", "--model=" + model,
+        "--heads=" + out + "/heads.h5", "--out=" + out + "/finetuned",
+        "--finetune_epochs=" + std::to_string(scale.finetune_epochs), seed,
+        quiet}},
       {"cache test features with the fine-tuned network",
        {"cache", "--dataset=" + data, "--split=pascal_val", "--filter=vk",
-        "--model=" + out + "/finetuned/model.h5", "--layer=fc6", "--augment=flip",
-        "--out=" + out + "/test_fc6_finetuned.h5", quiet}},
+        "--model=" + out + "/finetuned/model.h5", "--layer=fc6",
+        "--augment=flip", "--out=" + out + "/test_fc6_finetuned.h5", quiet}},
   };
   for (size_t k = 0; k < steps.size(); ++k) {
     const Clock::time_point step_start = Clock::now();
-    std::cout << "\n[demo " << k + 1 << "/" << steps.size() + 1 << "] " << steps[k].title
-              << std::endl;
+    std::cout << "\n[demo " << k + 1 << "/" << steps.size() + 1 << "] "
+              << steps[k].title << std::endl;
     const int status = RunSubcommand(steps[k].args, "");
     if (status != 0) {
       std::string command = "posereg";
@@ -151,51 +170,63 @@ int RunDemo(int argc, char** argv) {
                   std::to_string(status) + "): " + command +
                   "\nrerun `posereg demo` with the same flags to resume");
     }
-    std::printf("[demo %zu/%zu] done in %.1f s (total %.1f s)\n", k + 1, steps.size() + 1,
-                Seconds(step_start), Seconds(start));
+    std::printf("[demo %zu/%zu] done in %.1f s (total %.1f s)\n", k + 1,
+                steps.size() + 1, Seconds(step_start), Seconds(start));
   }
 
   std::cout << "\n[demo " << steps.size() + 1 << "/" << steps.size() + 1
             << "] evaluate on the test set" << std::endl;
   try {
-    const features::FeatureCache train = features::ReadFeatureCache(out + "/train_fc6.h5");
-    const features::FeatureCache test = features::ReadFeatureCache(out + "/test_fc6.h5");
+    const features::FeatureCache train =
+        features::ReadFeatureCache(out + "/train_fc6.h5");
+    const features::FeatureCache test =
+        features::ReadFeatureCache(out + "/test_fc6.h5");
     const features::FeatureCache test_ft =
         features::ReadFeatureCache(out + "/test_fc6_finetuned.h5");
     // Evaluate the un-mirrored test samples (the test cache is flip-augmented
     // for the TTA row).
     const std::vector<train::MirrorPair> pairs = train::FindMirrorPairs(test);
-    const std::vector<train::MirrorPair> pairs_ft = train::FindMirrorPairs(test_ft);
+    const std::vector<train::MirrorPair> pairs_ft =
+        train::FindMirrorPairs(test_ft);
     if (pairs.empty() || pairs.size() != pairs_ft.size()) {
       return Fail("demo: the test caches have no (or different) mirror pairs");
     }
-    auto direct = [&](const auto& all, const std::vector<train::MirrorPair>& p) {
+    auto direct = [&](const auto& all,
+                      const std::vector<train::MirrorPair>& p) {
       std::decay_t<decltype(all)> out_rows(p.size());
       for (size_t k = 0; k < p.size(); ++k) out_rows[k] = all[p[k].direct];
       return out_rows;
     };
-    const auto truth = direct(train::CacheGroundTruth(test, out + "/test_fc6.h5"), pairs);
+    const auto truth =
+        direct(train::CacheGroundTruth(test, out + "/test_fc6.h5"), pairs);
     const train::HeadSet fitted = train::LoadHeads(out + "/heads.h5");
     const train::HeadSet adam = train::LoadHeads(out + "/heads_adam.h5");
-    const train::HeadSet finetuned = train::LoadHeads(out + "/finetuned/heads.h5");
-    const auto fitted_all = train::PredictCacheWithHeads(fitted, out + "/heads.h5", test, "test");
-    const auto adam_all =
-        train::PredictCacheWithHeads(adam, out + "/heads_adam.h5", test, "test");
-    const auto ft_all = train::PredictCacheWithHeads(finetuned, out + "/finetuned/heads.h5",
-                                                     test_ft, "test (fine-tuned features)");
+    const train::HeadSet finetuned =
+        train::LoadHeads(out + "/finetuned/heads.h5");
+    const auto fitted_all =
+        train::PredictCacheWithHeads(fitted, out + "/heads.h5", test, "test");
+    const auto adam_all = train::PredictCacheWithHeads(
+        adam, out + "/heads_adam.h5", test, "test");
+    const auto ft_all =
+        train::PredictCacheWithHeads(finetuned, out + "/finetuned/heads.h5",
+                                     test_ft, "test (fine-tuned features)");
     std::vector<eval::PosePrediction> ft_tta = direct(ft_all, pairs_ft);
     for (size_t k = 0; k < pairs_ft.size(); ++k) {
-      ft_tta[k].rotation = train::FuseWithMirror(ft_all[pairs_ft[k].direct].rotation,
-                                                 ft_all[pairs_ft[k].mirrored].rotation);
+      ft_tta[k].rotation =
+          train::FuseWithMirror(ft_all[pairs_ft[k].direct].rotation,
+                                ft_all[pairs_ft[k].mirrored].rotation);
     }
-    const std::vector<std::pair<std::string, std::vector<eval::PosePrediction>>> runs = {
-        {"category mean rotation",
-         direct(train::PredictCategoryMeanRotation(train, test, out + "/train_fc6.h5"), pairs)},
-        {"fc6 + ceres_lbfgs heads", direct(fitted_all, pairs)},
-        {"fc6 + adam heads", direct(adam_all, pairs)},
-        {"fine-tuned", direct(ft_all, pairs_ft)},
-        {"fine-tuned + flip TTA", ft_tta},
-    };
+    const std::vector<std::pair<std::string, std::vector<eval::PosePrediction>>>
+        runs = {
+            {"category mean rotation",
+             direct(train::PredictCategoryMeanRotation(train, test,
+                                                       out + "/train_fc6.h5"),
+                    pairs)},
+            {"fc6 + ceres_lbfgs heads", direct(fitted_all, pairs)},
+            {"fc6 + adam heads", direct(adam_all, pairs)},
+            {"fine-tuned", direct(ft_all, pairs_ft)},
+            {"fine-tuned + flip TTA", ft_tta},
+        };
     std::vector<eval::NamedReport> reports;
     for (const auto& [name, predictions] : runs) {
       if (auto problem = eval::CheckPredictionsMatch(predictions, truth)) {
@@ -203,19 +234,24 @@ int RunDemo(int argc, char** argv) {
       }
       reports.push_back({name, eval::EvaluatePredictions(predictions, truth)});
     }
-    if (!eval::WriteEvalResults(out + "/results", reports, &error)) return Fail("demo: " + error);
+    if (!eval::WriteEvalResults(out + "/results", reports, &error))
+      return Fail("demo: " + error);
     std::cout << "\n" << eval::ResultsMarkdown(reports);
     std::printf(
         "\nposereg demo finished in %.1f s (%zu test objects%s).\n"
         "Tables: %s/results/results.{md,csv,json}; per-category MedErr chart: "
         "%s/results/medErr.png\n"
-        "Models: fitted heads %s/heads.h5 (Ceres) and %s/heads_adam.h5; fine-tuned network "
+        "Models: fitted heads %s/heads.h5 (Ceres) and %s/heads_adam.h5; "
+        "fine-tuned network "
         "and heads %s/finetuned/\n"
-        "Dataset: %s (PASCAL3D+ layout; `posereg render --contact_sheet=sheet.png "
+        "Dataset: %s (PASCAL3D+ layout; `posereg render "
+        "--contact_sheet=sheet.png "
         "--dataset=%s` draws it)\n",
         Seconds(start), truth.size(),
-        pose_list.empty() ? ", real-like poses" : ", at the PASCAL3D+ val poses", out.c_str(),
-        out.c_str(), out.c_str(), out.c_str(), out.c_str(), data.c_str(), data.c_str());
+        pose_list.empty() ? ", real-like poses"
+                          : ", at the PASCAL3D+ val poses",
+        out.c_str(), out.c_str(), out.c_str(), out.c_str(), out.c_str(),
+        data.c_str(), data.c_str());
   } catch (const std::exception& e) {
     return Fail(std::string("demo: ") + e.what());
   }
@@ -225,7 +261,8 @@ int RunDemo(int argc, char** argv) {
 }  // namespace
 
 POSEREG_COMMAND(5, "demo",
-                "The whole pipeline on the synthetic default: render, cache, fit, fine-tune, "
+                "The whole pipeline on the synthetic default: render, cache, "
+                "fit, fine-tune, "
                 "evaluate",
                 "posereg demo [--out=posereg_demo] [--tiny]", RunDemo);
 POSEREG_SHARED_FLAGS("demo", "out", "model", "seed");

@@ -22,14 +22,14 @@
 #include "apps/command.h"
 #include "apps/shared_flags.h"
 #include "src/data/pascal3d_types.h"
-#include "src/features/feature_cache.h"
-#include "src/train/cache_predictions.h"
-#include "src/train/flip_tta.h"
-#include "src/train/head_fitter.h"
 #include "src/eval/metrics.h"
 #include "src/eval/pose_csv.h"
 #include "src/eval/results_writer.h"
 #include "src/eval/tables.h"
+#include "src/features/feature_cache.h"
+#include "src/train/cache_predictions.h"
+#include "src/train/flip_tta.h"
+#include "src/train/head_fitter.h"
 
 DEFINE_string(predictions, "",
               "Comma-separated prediction CSVs, one per run (columns "
@@ -171,43 +171,54 @@ int RunEvalHeads() {
   if (FLAGS_names.empty()) {
     for (const std::string& path : head_paths) names.push_back(FileStem(path));
   }
-  if (FLAGS_cache.empty()) return Fail("eval: --heads needs --cache (the test feature cache)");
-  if (FLAGS_out.empty()) return Fail("eval: --out is required (output directory)");
+  if (FLAGS_cache.empty())
+    return Fail("eval: --heads needs --cache (the test feature cache)");
+  if (FLAGS_out.empty())
+    return Fail("eval: --out is required (output directory)");
   if (!FLAGS_predictions.empty() || !FLAGS_ground_truth.empty()) {
-    return Fail("eval: give either --heads with --cache, or --predictions with --ground_truth");
+    return Fail(
+        "eval: give either --heads with --cache, or --predictions with "
+        "--ground_truth");
   }
   if (names.size() != head_paths.size()) {
-    return Fail("eval: --names has " + std::to_string(names.size()) + " names for " +
-                std::to_string(head_paths.size()) + " heads files");
+    return Fail("eval: --names has " + std::to_string(names.size()) +
+                " names for " + std::to_string(head_paths.size()) +
+                " heads files");
   }
   if (FLAGS_tta != "none" && FLAGS_tta != "flip") {
     return Fail("eval: --tta: unknown value '" + FLAGS_tta + "' (none, flip)");
   }
   try {
-    const features::FeatureCache cache = features::ReadFeatureCache(FLAGS_cache);
+    const features::FeatureCache cache =
+        features::ReadFeatureCache(FLAGS_cache);
     std::vector<train::MirrorPair> pairs;
     if (FLAGS_tta == "flip") {
       pairs = train::FindMirrorPairs(cache);
       if (pairs.empty()) {
-        return Fail("eval: --tta=flip: " + FLAGS_cache +
-                    " has no mirror pairs (a sample '<id>' with a sample '<id>" +
-                    train::kMirrorSuffix + "' of the same object); make the cache with "
-                    "posereg cache --augment=flip");
+        return Fail(
+            "eval: --tta=flip: " + FLAGS_cache +
+            " has no mirror pairs (a sample '<id>' with a sample '<id>" +
+            train::kMirrorSuffix +
+            "' of the same object); make the cache with "
+            "posereg cache --augment=flip");
       }
     }
-    std::vector<eval::PoseGroundTruth> ground_truth = train::CacheGroundTruth(cache, FLAGS_cache);
+    std::vector<eval::PoseGroundTruth> ground_truth =
+        train::CacheGroundTruth(cache, FLAGS_cache);
     std::vector<Run> runs;
     for (size_t h = 0; h < head_paths.size(); ++h) {
       const train::HeadSet heads = train::LoadHeads(head_paths[h]);
       Run run;
       run.name = names[h];
-      run.predictions = train::PredictCacheWithHeads(heads, head_paths[h], cache, FLAGS_cache);
+      run.predictions = train::PredictCacheWithHeads(heads, head_paths[h],
+                                                     cache, FLAGS_cache);
       if (!pairs.empty()) {
         std::vector<eval::PosePrediction> fused(pairs.size());
         for (size_t k = 0; k < pairs.size(); ++k) {
           fused[k] = run.predictions[pairs[k].direct];
-          fused[k].rotation = train::FuseWithMirror(run.predictions[pairs[k].direct].rotation,
-                                                    run.predictions[pairs[k].mirrored].rotation);
+          fused[k].rotation = train::FuseWithMirror(
+              run.predictions[pairs[k].direct].rotation,
+              run.predictions[pairs[k].mirrored].rotation);
         }
         run.predictions = std::move(fused);
       }
@@ -215,9 +226,11 @@ int RunEvalHeads() {
     }
     if (!pairs.empty()) {
       std::vector<eval::PoseGroundTruth> direct(pairs.size());
-      for (size_t k = 0; k < pairs.size(); ++k) direct[k] = ground_truth[pairs[k].direct];
+      for (size_t k = 0; k < pairs.size(); ++k)
+        direct[k] = ground_truth[pairs[k].direct];
       ground_truth = std::move(direct);
-      std::cout << "tta=flip: " << pairs.size() << " samples fused with their mirror images ("
+      std::cout << "tta=flip: " << pairs.size()
+                << " samples fused with their mirror images ("
                 << cache.num_samples - 2 * static_cast<int64_t>(pairs.size())
                 << " samples without a mirror pair not evaluated)\n";
     }
@@ -264,7 +277,8 @@ POSEREG_COMMAND(
     60, "eval", "MedErr and Acc@pi/6 per category, paper tables and a chart",
     "posereg eval --predictions=PRED.csv[,PRED2.csv...] --ground_truth=GT.csv "
     "[--names=a,b] --out=DIR\n"
-    "posereg eval --heads=HEADS.h5[,HEADS2.h5...] --cache=TEST.h5 [--names=a,b] "
+    "posereg eval --heads=HEADS.h5[,HEADS2.h5...] --cache=TEST.h5 "
+    "[--names=a,b] "
     "--out=DIR\n\n"
     "CSV columns: sample_id,class then azimuth,elevation,theta (degrees) or\n"
     "r11,...,r33 (row-major R = Rz(theta) Rx(elevation - pi/2) Rz(-azimuth));\n"

@@ -13,37 +13,48 @@
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 
-DEFINE_string(representation, "axis_angle", "axis_angle (FC 3, pi*tanh) or quaternion (FC 4, L2 norm)");
+DEFINE_string(representation, "axis_angle",
+              "axis_angle (FC 3, pi*tanh) or quaternion (FC 4, L2 norm)");
 DEFINE_string(solver, "ceres_lbfgs", "ceres_lbfgs | ceres_lm | adam | sgd");
-DEFINE_string(hidden, "4096,500", "Hidden layer sizes of the head, comma separated");
-DEFINE_string(loss, "geodesic",
-              "Stage-2 loss: geodesic (the paper's d_A / d_Q), mse, or "
-              "log[:none|angle|huber|cauchy|softlone[:scale]] (robust Log residual; "
-              "log:angle is the paper's sum of angles)");
+DEFINE_string(hidden, "4096,500",
+              "Hidden layer sizes of the head, comma separated");
+DEFINE_string(
+    loss, "geodesic",
+    "Stage-2 loss: geodesic (the paper's d_A / d_Q), mse, or "
+    "log[:none|angle|huber|cauchy|softlone[:scale]] (robust Log residual; "
+    "log:angle is the paper's sum of angles)");
 DEFINE_bool(mse_warm_start, true, "Stage 1: minimise the MSE first");
-DEFINE_bool(init_from_mean, true, "Start each head at its category's robust mean rotation");
+DEFINE_bool(init_from_mean, true,
+            "Start each head at its category's robust mean rotation");
 DEFINE_int32(stage1_epochs, 10, "adam/sgd: epochs of stage 1 (MSE)");
 DEFINE_int32(stage2_epochs, 10, "adam/sgd: epochs of stage 2");
 DEFINE_int32(batch_size, 64, "adam/sgd: mini-batch size");
 DEFINE_double(learning_rate, 1e-3, "adam/sgd: base learning rate");
-DEFINE_string(schedule, "inverse", "adam/sgd: constant | inverse (lr/(1+epoch)) | step:<n>:<gamma>");
+DEFINE_string(schedule, "inverse",
+              "adam/sgd: constant | inverse (lr/(1+epoch)) | step:<n>:<gamma>");
 DEFINE_double(momentum, 0.9, "sgd: momentum");
 DEFINE_double(weight_decay, 0.0, "adam/sgd: L2 weight decay");
 DEFINE_int32(stage1_iterations, 50, "ceres: iterations of stage 1 (MSE)");
 DEFINE_int32(stage2_iterations, 200, "ceres_lbfgs: iterations of stage 2");
-DEFINE_string(line_search, "lbfgs", "ceres_lbfgs: lbfgs | bfgs | ncg | steepest");
-DEFINE_int32(lm_rounds, 3, "ceres_lm: rounds of (LM on the output layer, L-BFGS on all)");
+DEFINE_string(line_search, "lbfgs",
+              "ceres_lbfgs: lbfgs | bfgs | ncg | steepest");
+DEFINE_int32(lm_rounds, 3,
+             "ceres_lm: rounds of (LM on the output layer, L-BFGS on all)");
 DEFINE_int32(lm_iterations, 10, "ceres_lm: LM iterations per round");
 DEFINE_int32(lm_lbfgs_iterations, 30, "ceres_lm: L-BFGS iterations per round");
 DEFINE_int32(chunk_size, 1024, "ceres: samples per forward/backward chunk");
 DEFINE_string(log_csv, "", "Per-iteration log CSV (default: <out>.log.csv)");
 DEFINE_string(checkpoint_dir, "",
-              "Checkpoints (default: <out>.ckpt): finished heads, and the unfinished head's state "
-              "after every epoch / L-BFGS segment / LM solve; rerun the same command to resume");
+              "Checkpoints (default: <out>.ckpt): finished heads, and the "
+              "unfinished head's state "
+              "after every epoch / L-BFGS segment / LM solve; rerun the same "
+              "command to resume");
 DEFINE_int32(lbfgs_segment, 100,
-             "ceres: L-BFGS runs in segments of this many iterations (checkpoint boundaries)");
+             "ceres: L-BFGS runs in segments of this many iterations "
+             "(checkpoint boundaries)");
 DEFINE_int32(log_every, 1, "Log every n-th iteration / epoch");
-DEFINE_double(max_seconds_per_head, 0, "Stop a head's training after this many seconds (0: no limit)");
+DEFINE_double(max_seconds_per_head, 0,
+              "Stop a head's training after this many seconds (0: no limit)");
 
 namespace posereg::apps {
 namespace {
@@ -75,8 +86,8 @@ int RunFit(int argc, char** argv) {
   } else if (FLAGS_representation == "quaternion") {
     o.representation = cost_functions::RotationParam::kQuaternion;
   } else {
-    return Fail("fit: --representation: unknown value '" + FLAGS_representation +
-                "' (axis_angle, quaternion)");
+    return Fail("fit: --representation: unknown value '" +
+                FLAGS_representation + "' (axis_angle, quaternion)");
   }
   if (!train::ParseSolver(FLAGS_solver, &o.solver)) {
     return Fail("fit: --solver: unknown value '" + FLAGS_solver +
@@ -110,7 +121,8 @@ int RunFit(int argc, char** argv) {
   o.lbfgs_segment_iterations = FLAGS_lbfgs_segment;
   o.seed = FLAGS_seed;
   o.log_csv = FLAGS_log_csv.empty() ? FLAGS_out + ".log.csv" : FLAGS_log_csv;
-  o.checkpoint_dir = FLAGS_checkpoint_dir.empty() ? FLAGS_out + ".ckpt" : FLAGS_checkpoint_dir;
+  o.checkpoint_dir =
+      FLAGS_checkpoint_dir.empty() ? FLAGS_out + ".ckpt" : FLAGS_checkpoint_dir;
   o.log_every = FLAGS_log_every;
   o.max_wall_seconds = FLAGS_max_seconds_per_head;
   if (!o.Check(&error)) return Fail("fit: " + error);
@@ -123,7 +135,8 @@ int RunFit(int argc, char** argv) {
       size_t end = FLAGS_cache.find(',', begin);
       if (end == std::string::npos) end = FLAGS_cache.size();
       const std::string path = FLAGS_cache.substr(begin, end - begin);
-      if (path.empty()) return Fail("fit: --cache: empty file name in '" + FLAGS_cache + "'");
+      if (path.empty())
+        return Fail("fit: --cache: empty file name in '" + FLAGS_cache + "'");
       cache_paths.push_back(path);
       parts.push_back(features::ReadFeatureCache(path));
       begin = end + 1;
@@ -131,23 +144,30 @@ int RunFit(int argc, char** argv) {
     const features::FeatureCache train =
         features::ConcatenateCaches(cache_paths, std::move(parts));
     features::FeatureCache val;
-    if (!FLAGS_val_cache.empty()) val = features::ReadFeatureCache(FLAGS_val_cache);
+    if (!FLAGS_val_cache.empty())
+      val = features::ReadFeatureCache(FLAGS_val_cache);
     train::HeadSet heads;
-    const auto results =
-        train::FitAllHeads(o, train, FLAGS_val_cache.empty() ? nullptr : &val, &heads);
-    if (results.empty()) return Fail("fit: " + FLAGS_cache + ": no class has training samples");
+    const auto results = train::FitAllHeads(
+        o, train, FLAGS_val_cache.empty() ? nullptr : &val, &heads);
+    if (results.empty())
+      return Fail("fit: " + FLAGS_cache + ": no class has training samples");
     train::SaveHeads(FLAGS_out, heads);
-    std::printf("| class | train | val | val MedErr (deg) | val Acc@pi/6 | seconds |\n");
+    std::printf(
+        "| class | train | val | val MedErr (deg) | val Acc@pi/6 | seconds "
+        "|\n");
     std::printf("|---|---:|---:|---:|---:|---:|\n");
     for (const auto& r : results) {
-      std::printf("| %s | %lld | %lld | %s | %s | %.1f |\n", r.class_name.c_str(),
-                  static_cast<long long>(r.num_train), static_cast<long long>(r.num_val),
-                  r.val_mederr_deg >= 0 ? std::to_string(r.val_mederr_deg).c_str() : "-",
-                  r.val_acc_pi6 >= 0 ? std::to_string(r.val_acc_pi6).c_str() : "-",
-                  r.wall_seconds);
+      std::printf(
+          "| %s | %lld | %lld | %s | %s | %.1f |\n", r.class_name.c_str(),
+          static_cast<long long>(r.num_train),
+          static_cast<long long>(r.num_val),
+          r.val_mederr_deg >= 0 ? std::to_string(r.val_mederr_deg).c_str()
+                                : "-",
+          r.val_acc_pi6 >= 0 ? std::to_string(r.val_acc_pi6).c_str() : "-",
+          r.wall_seconds);
     }
-    std::printf("heads written to %s; per-iteration log %s\n", FLAGS_out.c_str(),
-                o.log_csv.c_str());
+    std::printf("heads written to %s; per-iteration log %s\n",
+                FLAGS_out.c_str(), o.log_csv.c_str());
   } catch (const std::exception& e) {
     return Fail(std::string("fit: ") + e.what());
   }
@@ -156,8 +176,10 @@ int RunFit(int argc, char** argv) {
 
 }  // namespace
 
-POSEREG_COMMAND(40, "fit", "Train one pose head per category on a feature cache",
-                "posereg fit --cache=TRAIN.h5[,MORE.h5] [--val_cache=VAL.h5] --solver=ceres_lbfgs "
+POSEREG_COMMAND(40, "fit",
+                "Train one pose head per category on a feature cache",
+                "posereg fit --cache=TRAIN.h5[,MORE.h5] [--val_cache=VAL.h5] "
+                "--solver=ceres_lbfgs "
                 "--representation=axis_angle --out=HEADS.h5",
                 RunFit);
 POSEREG_SHARED_FLAGS("fit", "cache", "val_cache", "out", "seed");

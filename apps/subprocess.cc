@@ -10,8 +10,8 @@
 
 namespace posereg::apps {
 
-int RunSubcommand(const std::vector<std::string>& args, const std::string& log_path,
-                  double* peak_memory_mb) {
+int RunSubcommand(const std::vector<std::string>& args,
+                  const std::string& log_path, double* peak_memory_mb) {
   std::vector<std::string> argv_strings = {"posereg"};
   argv_strings.insert(argv_strings.end(), args.begin(), args.end());
   std::vector<char*> argv;
@@ -24,7 +24,8 @@ int RunSubcommand(const std::vector<std::string>& args, const std::string& log_p
   if (pid < 0) return -1;
   if (pid == 0) {
     if (!log_path.empty()) {
-      const int fd = ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+      const int fd =
+          ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
       if (fd >= 0) {
         ::dup2(fd, 1);
         ::dup2(fd, 2);
@@ -39,7 +40,8 @@ int RunSubcommand(const std::vector<std::string>& args, const std::string& log_p
   int status = 0;
   struct rusage usage {};
   if (::wait4(pid, &status, 0, &usage) < 0) return -1;
-  if (peak_memory_mb) *peak_memory_mb = usage.ru_maxrss / 1024.0;  // kB on Linux
+  if (peak_memory_mb)
+    *peak_memory_mb = usage.ru_maxrss / 1024.0;  // kB on Linux
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
 

@@ -15,7 +15,8 @@ namespace posereg::apps {
 // otherwise they are this process's. Returns the exit status (-1 if the
 // child did not exit normally or could not start); *peak_memory_mb (may be
 // null) gets the child's max RSS.
-int RunSubcommand(const std::vector<std::string>& args, const std::string& log_path,
+int RunSubcommand(const std::vector<std::string>& args,
+                  const std::string& log_path,
                   double* peak_memory_mb = nullptr);
 
 }  // namespace posereg::apps

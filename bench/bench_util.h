@@ -15,7 +15,8 @@ inline std::string Flag(int argc, char** argv, const std::string& name,
                         const std::string& fallback) {
   const std::string prefix = "--" + name + "=";
   for (int i = 1; i < argc; ++i) {
-    if (std::string(argv[i]).rfind(prefix, 0) == 0) return argv[i] + prefix.size();
+    if (std::string(argv[i]).rfind(prefix, 0) == 0)
+      return argv[i] + prefix.size();
   }
   return fallback;
 }

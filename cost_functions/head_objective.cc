@@ -260,9 +260,8 @@ double HeadObjectiveT<T>::Evaluate(const HeadLoss& loss,
     for (int i = 0; i < rows; ++i) {
       double o[4], g[4];
       for (int j = 0; j < m; ++j) o[j] = output.data()[i * m + j];
-      sample_losses_[i] = HeadSampleLoss(param_, loss, o,
-                                         data_->targets[begin + i],
-                                         gradient ? g : nullptr);
+      sample_losses_[i] = HeadSampleLoss(
+          param_, loss, o, data_->targets[begin + i], gradient ? g : nullptr);
       if (gradient) {
         for (int j = 0; j < m; ++j)
           grad_output_.data()[i * m + j] = static_cast<T>(g[j] / n);

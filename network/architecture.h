@@ -114,8 +114,10 @@ nlohmann::json ArchitectureToJson(const ArchitectureSpec& spec);
 // Kernel geometry of a convolution / max-pool layer for a per-sample input
 // shape [C, H, W]; out_height/out_width are filled in, and the functions
 // return false when no window fits (shape inference reports that).
-bool ConvGeometryFor(const LayerSpec& layer, const Shape& input, ConvGeometry* g);
-bool PoolGeometryFor(const LayerSpec& layer, const Shape& input, PoolGeometry* g);
+bool ConvGeometryFor(const LayerSpec& layer, const Shape& input,
+                     ConvGeometry* g);
+bool PoolGeometryFor(const LayerSpec& layer, const Shape& input,
+                     PoolGeometry* g);
 
 // Per-sample output shape of every layer (outputs[i] for layers[i]).
 bool InferShapes(const ArchitectureSpec& spec, std::vector<Shape>* outputs,

@@ -6,20 +6,19 @@
 #ifndef POSEREG_SRC_DATA_PASCAL3D_TYPES_H_
 #define POSEREG_SRC_DATA_PASCAL3D_TYPES_H_
 
+#include <Eigen/Core>
 #include <array>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 namespace posereg::data {
 
 // The 12 PASCAL3D+ categories, in the order class ids use everywhere.
 inline const std::array<const char*, 12>& Pascal3dClasses() {
   static const std::array<const char*, 12> kClasses = {
-      "aeroplane", "bicycle", "boat",      "bottle", "bus",   "car",
-      "chair",     "diningtable", "motorbike", "sofa", "train", "tvmonitor"};
+      "aeroplane", "bicycle",     "boat",      "bottle", "bus",   "car",
+      "chair",     "diningtable", "motorbike", "sofa",   "train", "tvmonitor"};
   return kClasses;
 }
 

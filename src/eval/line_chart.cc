@@ -4,7 +4,6 @@
 #include <cmath>
 #include <cstdio>
 #include <limits>
-
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -30,7 +29,8 @@ std::string DecadeLabel(int exponent) {
   if (exponent >= 0 && exponent <= 4) {
     std::snprintf(buffer, sizeof(buffer), "%g", std::pow(10.0, exponent));
   } else if (exponent < 0 && exponent >= -3) {
-    std::snprintf(buffer, sizeof(buffer), "%.*f", -exponent, std::pow(10.0, exponent));
+    std::snprintf(buffer, sizeof(buffer), "%.*f", -exponent,
+                  std::pow(10.0, exponent));
   } else {
     std::snprintf(buffer, sizeof(buffer), "1e%d", exponent);
   }
@@ -48,12 +48,14 @@ void DecadeRange(double min_value, double max_value, int* lo, int* hi) {
 
 cv::Mat DrawLineChart(const std::vector<LineSeries>& series,
                       const LineChartOptions& options) {
-  cv::Mat image(options.height, options.width, CV_8UC3, cv::Scalar(255, 255, 255));
+  cv::Mat image(options.height, options.width, CV_8UC3,
+                cv::Scalar(255, 255, 255));
   double min_x = std::numeric_limits<double>::infinity(), max_x = 0;
   double min_y = std::numeric_limits<double>::infinity(), max_y = 0;
   for (const LineSeries& s : series) {
     for (size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
-      if (!(s.x[i] > 0) || !(s.y[i] > 0) || !std::isfinite(s.x[i]) || !std::isfinite(s.y[i]))
+      if (!(s.x[i] > 0) || !(s.y[i] > 0) || !std::isfinite(s.x[i]) ||
+          !std::isfinite(s.y[i]))
         continue;
       min_x = std::min(min_x, s.x[i]);
       max_x = std::max(max_x, s.x[i]);
@@ -72,11 +74,13 @@ cv::Mat DrawLineChart(const std::vector<LineSeries>& series,
   const int plot_w = options.width - left - right;
   const int plot_h = options.height - top - bottom;
   auto px = [&](double x) {
-    return left + static_cast<int>(std::lround((std::log10(x) - x_lo) / (x_hi - x_lo) * plot_w));
+    return left + static_cast<int>(std::lround((std::log10(x) - x_lo) /
+                                               (x_hi - x_lo) * plot_w));
   };
   auto py = [&](double y) {
     return top + plot_h -
-           static_cast<int>(std::lround((std::log10(y) - y_lo) / (y_hi - y_lo) * plot_h));
+           static_cast<int>(
+               std::lround((std::log10(y) - y_lo) / (y_hi - y_lo) * plot_h));
   };
   // Grid: decades with labels, and 2..9 within each decade.
   for (int e = x_lo; e <= x_hi; ++e) {
@@ -89,8 +93,8 @@ cv::Mat DrawLineChart(const std::vector<LineSeries>& series,
     const std::string label = DecadeLabel(e);
     int baseline = 0;
     const cv::Size size = cv::getTextSize(label, kFont, 0.45, 1, &baseline);
-    cv::putText(image, label, {x - size.width / 2, top + plot_h + 20}, kFont, 0.45, kBlack, 1,
-                cv::LINE_AA);
+    cv::putText(image, label, {x - size.width / 2, top + plot_h + 20}, kFont,
+                0.45, kBlack, 1, cv::LINE_AA);
   }
   for (int e = y_lo; e <= y_hi; ++e) {
     for (int m = 2; m <= 9 && e < y_hi; ++m) {
@@ -102,8 +106,8 @@ cv::Mat DrawLineChart(const std::vector<LineSeries>& series,
     const std::string label = DecadeLabel(e);
     int baseline = 0;
     const cv::Size size = cv::getTextSize(label, kFont, 0.45, 1, &baseline);
-    cv::putText(image, label, {left - 8 - size.width, y + 5}, kFont, 0.45, kBlack, 1,
-                cv::LINE_AA);
+    cv::putText(image, label, {left - 8 - size.width, y + 5}, kFont, 0.45,
+                kBlack, 1, cv::LINE_AA);
   }
   cv::rectangle(image, {left, top}, {left + plot_w, top + plot_h}, kBlack, 1);
 
@@ -111,40 +115,51 @@ cv::Mat DrawLineChart(const std::vector<LineSeries>& series,
     const LineSeries& s = series[k];
     std::vector<cv::Point> points;
     for (size_t i = 0; i < s.x.size() && i < s.y.size(); ++i) {
-      if (!(s.x[i] > 0) || !(s.y[i] > 0) || !std::isfinite(s.x[i]) || !std::isfinite(s.y[i]))
+      if (!(s.x[i] > 0) || !(s.y[i] > 0) || !std::isfinite(s.x[i]) ||
+          !std::isfinite(s.y[i]))
         continue;
       const cv::Point p(px(s.x[i]), py(s.y[i]));
-      if (options.steps && !points.empty()) points.emplace_back(p.x, points.back().y);
+      if (options.steps && !points.empty())
+        points.emplace_back(p.x, points.back().y);
       points.push_back(p);
     }
     const cv::Scalar colour = SeriesColour(k);
     if (points.size() >= 2) {
       cv::polylines(image, points, false, colour, 2, cv::LINE_AA);
     }
-    if (!points.empty()) cv::circle(image, points.back(), 4, colour, cv::FILLED, cv::LINE_AA);
+    if (!points.empty())
+      cv::circle(image, points.back(), 4, colour, cv::FILLED, cv::LINE_AA);
     // Legend entry.
     const int ly = top + 20 + static_cast<int>(k) * 24;
-    cv::line(image, {left + plot_w + 15, ly - 5}, {left + plot_w + 45, ly - 5}, colour, 3,
-             cv::LINE_AA);
-    cv::putText(image, s.name, {left + plot_w + 52, ly}, kFont, 0.5, kBlack, 1, cv::LINE_AA);
+    cv::line(image, {left + plot_w + 15, ly - 5}, {left + plot_w + 45, ly - 5},
+             colour, 3, cv::LINE_AA);
+    cv::putText(image, s.name, {left + plot_w + 52, ly}, kFont, 0.5, kBlack, 1,
+                cv::LINE_AA);
   }
-  cv::putText(image, options.title, {left, 30}, kFont, 0.65, kBlack, 1, cv::LINE_AA);
+  cv::putText(image, options.title, {left, 30}, kFont, 0.65, kBlack, 1,
+              cv::LINE_AA);
   {
     int baseline = 0;
-    const cv::Size size = cv::getTextSize(options.x_label, kFont, 0.5, 1, &baseline);
-    cv::putText(image, options.x_label, {left + plot_w / 2 - size.width / 2, options.height - 20},
+    const cv::Size size =
+        cv::getTextSize(options.x_label, kFont, 0.5, 1, &baseline);
+    cv::putText(image, options.x_label,
+                {left + plot_w / 2 - size.width / 2, options.height - 20},
                 kFont, 0.5, kBlack, 1, cv::LINE_AA);
   }
   {
     // Vertical y label: draw horizontally, rotate, paste.
     int baseline = 0;
-    const cv::Size size = cv::getTextSize(options.y_label, kFont, 0.5, 1, &baseline);
-    cv::Mat text(size.height + baseline + 4, size.width + 4, CV_8UC3, cv::Scalar(255, 255, 255));
-    cv::putText(text, options.y_label, {2, size.height + 1}, kFont, 0.5, kBlack, 1, cv::LINE_AA);
+    const cv::Size size =
+        cv::getTextSize(options.y_label, kFont, 0.5, 1, &baseline);
+    cv::Mat text(size.height + baseline + 4, size.width + 4, CV_8UC3,
+                 cv::Scalar(255, 255, 255));
+    cv::putText(text, options.y_label, {2, size.height + 1}, kFont, 0.5, kBlack,
+                1, cv::LINE_AA);
     cv::Mat rotated;
     cv::rotate(text, rotated, cv::ROTATE_90_COUNTERCLOCKWISE);
     const int x = 12, y = top + plot_h / 2 - rotated.rows / 2;
-    if (y >= 0 && y + rotated.rows <= image.rows && x + rotated.cols <= image.cols) {
+    if (y >= 0 && y + rotated.rows <= image.rows &&
+        x + rotated.cols <= image.cols) {
       rotated.copyTo(image(cv::Rect(x, y, rotated.cols, rotated.rows)));
     }
   }

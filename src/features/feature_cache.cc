@@ -1,7 +1,6 @@
 #include "src/features/feature_cache.h"
 
 #include <Eigen/LU>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -28,7 +27,8 @@ void WriteMetadataAttributes(HdfFile& file, const CacheMetadata& m) {
 }
 
 void CreateDatasets(HdfFile& file, const CacheMetadata& m, int64_t chunk_rows) {
-  file.CreateExtendable("/features", m.float16 ? HdfType::kFloat16 : HdfType::kFloat32,
+  file.CreateExtendable("/features",
+                        m.float16 ? HdfType::kFloat16 : HdfType::kFloat32,
                         {m.feature_dim}, chunk_rows);
   file.CreateExtendable("/rotations", HdfType::kFloat64, {3, 3}, chunk_rows);
   file.CreateExtendable("/viewpoints", HdfType::kFloat64, {3}, chunk_rows);
@@ -49,7 +49,9 @@ CacheMetadata ReadMetadataFrom(const HdfFile& file) {
   const std::string& path = file.path();
   if (!file.HasAttribute("/", "format") ||
       file.GetStringAttribute("/", "format") != kCacheFormat) {
-    Invalid(path, "not a posereg feature cache (attribute format != \"posereg.features\")");
+    Invalid(path,
+            "not a posereg feature cache (attribute format != "
+            "\"posereg.features\")");
   }
   const int64_t version = file.GetIntAttribute("/", "version");
   if (version != kCacheVersion) {
@@ -73,9 +75,10 @@ CacheMetadata ReadMetadataFrom(const HdfFile& file) {
 }
 
 bool SameRun(const CacheMetadata& a, const CacheMetadata& b) {
-  return a.model == b.model && a.layer == b.layer && a.input_size == b.input_size &&
-         a.augmentation == b.augmentation && a.class_names == b.class_names &&
-         a.feature_dim == b.feature_dim && a.float16 == b.float16;
+  return a.model == b.model && a.layer == b.layer &&
+         a.input_size == b.input_size && a.augmentation == b.augmentation &&
+         a.class_names == b.class_names && a.feature_dim == b.feature_dim &&
+         a.float16 == b.float16;
 }
 
 }  // namespace
@@ -89,41 +92,46 @@ std::vector<int64_t> FeatureCache::IndicesOfClass(int32_t class_id) const {
 }
 
 FeatureCacheWriter::FeatureCacheWriter(std::string path, CacheMetadata metadata,
-                                       std::unique_ptr<HdfFile> file, int64_t num_samples)
+                                       std::unique_ptr<HdfFile> file,
+                                       int64_t num_samples)
     : path_(std::move(path)),
       metadata_(std::move(metadata)),
       file_(std::move(file)),
       num_samples_(num_samples) {}
 
-std::unique_ptr<FeatureCacheWriter> FeatureCacheWriter::Create(const std::string& path,
-                                                               const CacheMetadata& metadata,
-                                                               int64_t chunk_rows) {
-  if (metadata.feature_dim <= 0) throw std::runtime_error(path + ": feature_dim must be > 0");
-  auto file = std::make_unique<HdfFile>(PartialPath(path), HdfFile::Mode::kCreate);
+std::unique_ptr<FeatureCacheWriter> FeatureCacheWriter::Create(
+    const std::string& path, const CacheMetadata& metadata,
+    int64_t chunk_rows) {
+  if (metadata.feature_dim <= 0)
+    throw std::runtime_error(path + ": feature_dim must be > 0");
+  auto file =
+      std::make_unique<HdfFile>(PartialPath(path), HdfFile::Mode::kCreate);
   CreateDatasets(*file, metadata, chunk_rows);
   file->Flush();
   return std::unique_ptr<FeatureCacheWriter>(
       new FeatureCacheWriter(path, metadata, std::move(file), 0));
 }
 
-std::unique_ptr<FeatureCacheWriter> FeatureCacheWriter::Resume(const std::string& path,
-                                                               const CacheMetadata& metadata) {
+std::unique_ptr<FeatureCacheWriter> FeatureCacheWriter::Resume(
+    const std::string& path, const CacheMetadata& metadata) {
   const std::string partial = PartialPath(path);
   if (!util::FileExists(partial)) return nullptr;
   auto file = std::make_unique<HdfFile>(partial, HdfFile::Mode::kReadWrite);
   const CacheMetadata stored = ReadMetadataFrom(*file);
   if (!SameRun(stored, metadata)) {
-    throw std::runtime_error(partial +
-                             ": partial cache from a run with different settings (model, layer, "
-                             "input size, augmentation or classes); delete it to start afresh");
+    throw std::runtime_error(
+        partial +
+        ": partial cache from a run with different settings (model, layer, "
+        "input size, augmentation or classes); delete it to start afresh");
   }
   // The committed row count is the attribute written after each append;
   // datasets may hold a few rows more if the process died mid-append.
   const int64_t n = file->GetIntAttribute("/", "num_samples");
-  for (const char* name : {"/features", "/rotations", "/viewpoints", "/class_ids",
-                           "/source_index", "/sample_ids"}) {
+  for (const char* name : {"/features", "/rotations", "/viewpoints",
+                           "/class_ids", "/source_index", "/sample_ids"}) {
     if (file->Shape(name)[0] < n) {
-      throw std::runtime_error(partial + ": " + name + " has fewer rows than num_samples");
+      throw std::runtime_error(partial + ": " + name +
+                               " has fewer rows than num_samples");
     }
     file->ResizeRows(name, n);
   }
@@ -131,7 +139,8 @@ std::unique_ptr<FeatureCacheWriter> FeatureCacheWriter::Resume(const std::string
       new FeatureCacheWriter(path, metadata, std::move(file), n));
 }
 
-void FeatureCacheWriter::Append(const std::vector<CacheSample>& samples, const float* features) {
+void FeatureCacheWriter::Append(const std::vector<CacheSample>& samples,
+                                const float* features) {
   const int64_t n = static_cast<int64_t>(samples.size());
   if (n == 0) return;
   std::vector<double> rotations(n * 9), viewpoints(n * 3);
@@ -140,7 +149,8 @@ void FeatureCacheWriter::Append(const std::vector<CacheSample>& samples, const f
   for (int64_t i = 0; i < n; ++i) {
     const CacheSample& s = samples[i];
     for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) rotations[i * 9 + r * 3 + c] = s.rotation(r, c);
+      for (int c = 0; c < 3; ++c)
+        rotations[i * 9 + r * 3 + c] = s.rotation(r, c);
       viewpoints[i * 3 + r] = s.viewpoint[r];
     }
     class_ids[i] = s.class_id;
@@ -163,7 +173,8 @@ void FeatureCacheWriter::Finish() {
   file_->Flush();
   file_.reset();
   std::string error;
-  if (!util::CommitTemporary(PartialPath(path_), path_, &error)) throw std::runtime_error(error);
+  if (!util::CommitTemporary(PartialPath(path_), path_, &error))
+    throw std::runtime_error(error);
 }
 
 CacheMetadata ReadCacheMetadata(const std::string& path) {
@@ -176,22 +187,26 @@ FeatureCache ReadFeatureCache(const std::string& path) {
     HdfFile file(path, HdfFile::Mode::kRead);
     FeatureCache cache;
     cache.metadata = ReadMetadataFrom(file);
-    if (!file.HasAttribute("/", "complete") || file.GetIntAttribute("/", "complete") != 1) {
+    if (!file.HasAttribute("/", "complete") ||
+        file.GetIntAttribute("/", "complete") != 1) {
       Invalid(path, "cache is not complete (an interrupted run?)");
     }
     std::vector<int64_t> shape;
     cache.features = file.ReadFloat("/features", &shape);
     cache.num_samples = shape[0];
     const int64_t n = cache.num_samples;
-    auto check_rows = [&](const char* name, const std::vector<int64_t>& expected_tail) {
+    auto check_rows = [&](const char* name,
+                          const std::vector<int64_t>& expected_tail) {
       std::vector<int64_t> s = file.Shape(name);
       std::vector<int64_t> expected = {n};
-      expected.insert(expected.end(), expected_tail.begin(), expected_tail.end());
+      expected.insert(expected.end(), expected_tail.begin(),
+                      expected_tail.end());
       if (s != expected) {
         std::string got;
-        for (int64_t v : s) got += (got.empty() ? "" : ", ") + std::to_string(v);
-        Invalid(path, std::string(name) + ": shape [" + got + "] does not match " +
-                          std::to_string(n) + " samples");
+        for (int64_t v : s)
+          got += (got.empty() ? "" : ", ") + std::to_string(v);
+        Invalid(path, std::string(name) + ": shape [" + got +
+                          "] does not match " + std::to_string(n) + " samples");
       }
     };
     check_rows("/rotations", {3, 3});
@@ -206,27 +221,34 @@ FeatureCache ReadFeatureCache(const std::string& path) {
     cache.sample_ids = file.ReadStrings("/sample_ids");
     cache.rotations.resize(n);
     cache.viewpoints.resize(n);
-    const int32_t num_classes = static_cast<int32_t>(cache.metadata.class_names.size());
+    const int32_t num_classes =
+        static_cast<int32_t>(cache.metadata.class_names.size());
     for (int64_t i = 0; i < n; ++i) {
       for (int r = 0; r < 3; ++r) {
-        for (int c = 0; c < 3; ++c) cache.rotations[i](r, c) = rot[i * 9 + r * 3 + c];
+        for (int c = 0; c < 3; ++c)
+          cache.rotations[i](r, c) = rot[i * 9 + r * 3 + c];
         cache.viewpoints[i][r] = vp[i * 3 + r];
       }
       const Eigen::Matrix3d& R = cache.rotations[i];
-      if (!R.allFinite() || (R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
+      if (!R.allFinite() ||
+          (R.transpose() * R - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
           std::abs(R.determinant() - 1) > 1e-6) {
-        Invalid(path, "/rotations[" + std::to_string(i) + "] is not a rotation matrix");
+        Invalid(path, "/rotations[" + std::to_string(i) +
+                          "] is not a rotation matrix");
       }
       if (cache.class_ids[i] < 0 || cache.class_ids[i] >= num_classes) {
-        Invalid(path, "/class_ids[" + std::to_string(i) + "] = " +
-                          std::to_string(cache.class_ids[i]) + " outside /class_names (" +
+        Invalid(path, "/class_ids[" + std::to_string(i) +
+                          "] = " + std::to_string(cache.class_ids[i]) +
+                          " outside /class_names (" +
                           std::to_string(num_classes) + " classes)");
       }
     }
     for (size_t i = 0; i < cache.features.size(); ++i) {
       if (!std::isfinite(cache.features[i])) {
-        Invalid(path, "/features[" + std::to_string(i / cache.metadata.feature_dim) + ", " +
-                          std::to_string(i % cache.metadata.feature_dim) + "] is not finite");
+        Invalid(path,
+                "/features[" + std::to_string(i / cache.metadata.feature_dim) +
+                    ", " + std::to_string(i % cache.metadata.feature_dim) +
+                    "] is not finite");
       }
     }
     return cache;
@@ -239,31 +261,39 @@ namespace {
 
 // Reads rows [begin, begin + count) of dataset `name` (rank >= 1) as
 // `memory_type` into out (count * prod(shape[1:]) elements).
-void ReadRowBlock(const HdfFile& file, const std::string& name, int64_t begin, int64_t count,
-                  hid_t memory_type, void* out) {
+void ReadRowBlock(const HdfFile& file, const std::string& name, int64_t begin,
+                  int64_t count, hid_t memory_type, void* out) {
   const std::vector<int64_t> shape = file.Shape(name);
   if (shape.empty() || begin < 0 || count < 0 || begin + count > shape[0]) {
-    throw util::HdfError(file.path() + ": " + name + ": rows [" + std::to_string(begin) + ", " +
-                         std::to_string(begin + count) + ") outside the dataset's " +
-                         std::to_string(shape.empty() ? 0 : shape[0]) + " rows");
+    throw util::HdfError(
+        file.path() + ": " + name + ": rows [" + std::to_string(begin) + ", " +
+        std::to_string(begin + count) + ") outside the dataset's " +
+        std::to_string(shape.empty() ? 0 : shape[0]) + " rows");
   }
   if (count == 0) return;
   util::HdfHandle d(H5Dopen2(file.id(), name.c_str(), H5P_DEFAULT), H5Dclose);
-  if (!d.valid()) throw util::HdfError(file.path() + ": " + name + ": cannot open dataset");
+  if (!d.valid())
+    throw util::HdfError(file.path() + ": " + name + ": cannot open dataset");
   util::HdfHandle space(H5Dget_space(d.get()), H5Sclose);
-  std::vector<hsize_t> start(shape.size(), 0), block(shape.begin(), shape.end());
+  std::vector<hsize_t> start(shape.size(), 0),
+      block(shape.begin(), shape.end());
   start[0] = static_cast<hsize_t>(begin);
   block[0] = static_cast<hsize_t>(count);
-  H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start.data(), nullptr, block.data(), nullptr);
-  util::HdfHandle memory(H5Screate_simple(static_cast<int>(block.size()), block.data(), nullptr),
-                         H5Sclose);
-  if (H5Dread(d.get(), memory_type, memory.get(), space.get(), H5P_DEFAULT, out) < 0) {
-    throw util::HdfError(file.path() + ": " + name + ": cannot read rows (corrupt or truncated)");
+  H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start.data(), nullptr,
+                      block.data(), nullptr);
+  util::HdfHandle memory(
+      H5Screate_simple(static_cast<int>(block.size()), block.data(), nullptr),
+      H5Sclose);
+  if (H5Dread(d.get(), memory_type, memory.get(), space.get(), H5P_DEFAULT,
+              out) < 0) {
+    throw util::HdfError(file.path() + ": " + name +
+                         ": cannot read rows (corrupt or truncated)");
   }
 }
 
-void ReadStringRowBlock(const HdfFile& file, const std::string& name, int64_t begin,
-                        int64_t count, std::vector<std::string>* out) {
+void ReadStringRowBlock(const HdfFile& file, const std::string& name,
+                        int64_t begin, int64_t count,
+                        std::vector<std::string>* out) {
   out->assign(count, std::string());
   if (count == 0) return;
   util::HdfHandle type(H5Tcopy(H5T_C_S1), H5Tclose);
@@ -282,26 +312,33 @@ void ReadStringRowBlock(const HdfFile& file, const std::string& name, int64_t be
 }  // namespace
 
 void ReadCacheRows(const HdfFile& file, int64_t begin, int64_t count,
-                   std::vector<CacheSample>* samples, std::vector<float>* features) {
+                   std::vector<CacheSample>* samples,
+                   std::vector<float>* features) {
   const std::vector<int64_t> feature_shape = file.Shape("/features");
   if (feature_shape.size() != 2) {
     throw util::HdfError(file.path() + ": /features: expected rank 2 [N, D]");
   }
   features->resize(count * feature_shape[1]);
-  if (count > 0) file.ReadRowsFloat("/features", begin, count, features->data());
+  if (count > 0)
+    file.ReadRowsFloat("/features", begin, count, features->data());
   std::vector<double> rotations(count * 9), viewpoints(count * 3);
   std::vector<int32_t> class_ids(count), source_index(count);
   std::vector<std::string> sample_ids;
-  ReadRowBlock(file, "/rotations", begin, count, H5T_NATIVE_DOUBLE, rotations.data());
-  ReadRowBlock(file, "/viewpoints", begin, count, H5T_NATIVE_DOUBLE, viewpoints.data());
-  ReadRowBlock(file, "/class_ids", begin, count, H5T_NATIVE_INT32, class_ids.data());
-  ReadRowBlock(file, "/source_index", begin, count, H5T_NATIVE_INT32, source_index.data());
+  ReadRowBlock(file, "/rotations", begin, count, H5T_NATIVE_DOUBLE,
+               rotations.data());
+  ReadRowBlock(file, "/viewpoints", begin, count, H5T_NATIVE_DOUBLE,
+               viewpoints.data());
+  ReadRowBlock(file, "/class_ids", begin, count, H5T_NATIVE_INT32,
+               class_ids.data());
+  ReadRowBlock(file, "/source_index", begin, count, H5T_NATIVE_INT32,
+               source_index.data());
   ReadStringRowBlock(file, "/sample_ids", begin, count, &sample_ids);
   samples->resize(count);
   for (int64_t i = 0; i < count; ++i) {
     CacheSample& s = (*samples)[i];
     for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) s.rotation(r, c) = rotations[i * 9 + r * 3 + c];
+      for (int c = 0; c < 3; ++c)
+        s.rotation(r, c) = rotations[i * 9 + r * 3 + c];
       s.viewpoint[r] = viewpoints[i * 3 + r];
     }
     s.class_id = class_ids[i];
@@ -363,7 +400,8 @@ FeatureCache ConcatenateCaches(const std::vector<std::string>& names,
                          part.rotations.end());
     out.viewpoints.insert(out.viewpoints.end(), part.viewpoints.begin(),
                           part.viewpoints.end());
-    for (std::string& id : part.sample_ids) out.sample_ids.push_back(std::move(id));
+    for (std::string& id : part.sample_ids)
+      out.sample_ids.push_back(std::move(id));
     out.num_samples += part.num_samples;
     part = FeatureCache();  // release the part's memory as we go
   }
@@ -374,7 +412,8 @@ FeatureCache ConcatenateCaches(const std::vector<std::string>& names,
 void WriteFeatureCache(const std::string& path, const FeatureCache& cache) {
   CacheMetadata m = cache.metadata;
   if (m.feature_dim <= 0 && cache.num_samples > 0) {
-    m.feature_dim = static_cast<int64_t>(cache.features.size()) / cache.num_samples;
+    m.feature_dim =
+        static_cast<int64_t>(cache.features.size()) / cache.num_samples;
   }
   std::remove(FeatureCacheWriter::PartialPath(path).c_str());
   auto writer = FeatureCacheWriter::Create(path, m, 1024);

@@ -7,8 +7,9 @@
 //   /class_ids     int32 [N]           index into /class_names
 //   /class_names   strings [C]
 //   /sample_ids    strings [N]
-//   /source_index  int32 [N]           the un-augmented object a sample came from
-//   attributes on /: format = "posereg.features", version = 1, model, layer,
+//   /source_index  int32 [N]           the un-augmented object a sample came
+//   from attributes on /: format = "posereg.features", version = 1, model,
+//   layer,
 //     input_size, augmentation (JSON), num_samples, complete (1 when finished)
 //
 // A cache is written under "<path>.partial" and renamed to <path> only when
@@ -17,13 +18,12 @@
 #ifndef POSEREG_SRC_FEATURES_FEATURE_CACHE_H_
 #define POSEREG_SRC_FEATURES_FEATURE_CACHE_H_
 
+#include <Eigen/Core>
 #include <array>
 #include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "src/util/hdf5_file.h"
 
@@ -63,7 +63,9 @@ struct FeatureCache {
   std::vector<std::string> sample_ids;
   std::vector<int32_t> source_index;
 
-  const float* feature_row(int64_t i) const { return features.data() + i * metadata.feature_dim; }
+  const float* feature_row(int64_t i) const {
+    return features.data() + i * metadata.feature_dim;
+  }
   // Sample indices of one class, in file order.
   std::vector<int64_t> IndicesOfClass(int32_t class_id) const;
 };
@@ -72,13 +74,13 @@ struct FeatureCache {
 // an existing partial file to resume (its rows so far are kept).
 class FeatureCacheWriter {
  public:
-  static std::unique_ptr<FeatureCacheWriter> Create(const std::string& path,
-                                                    const CacheMetadata& metadata,
-                                                    int64_t chunk_rows = 256);
+  static std::unique_ptr<FeatureCacheWriter> Create(
+      const std::string& path, const CacheMetadata& metadata,
+      int64_t chunk_rows = 256);
   // Returns nullptr when no partial file exists. Throws if it exists but its
   // metadata differs from `metadata` (a different run).
-  static std::unique_ptr<FeatureCacheWriter> Resume(const std::string& path,
-                                                    const CacheMetadata& metadata);
+  static std::unique_ptr<FeatureCacheWriter> Resume(
+      const std::string& path, const CacheMetadata& metadata);
 
   // Rows already in the file.
   int64_t num_samples() const { return num_samples_; }
@@ -87,7 +89,9 @@ class FeatureCacheWriter {
   // Marks the file complete and renames it to the final path.
   void Finish();
 
-  static std::string PartialPath(const std::string& path) { return path + ".partial"; }
+  static std::string PartialPath(const std::string& path) {
+    return path + ".partial";
+  }
 
   // The open partial file, for writers that keep attributes of their own
   // beside the format's (e.g. the caching tool's provenance and skip

@@ -1,10 +1,9 @@
 #include "src/features/synthetic_cache.h"
 
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <random>
-
-#include <Eigen/Core>
 
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
@@ -22,7 +21,8 @@ FeatureCache MakeSyntheticCache(const SyntheticCacheOptions& o) {
   };
   const Eigen::MatrixXd B = random_matrix(o.hidden_dim, 9, 1.0);
   const Eigen::MatrixXd c = random_matrix(o.hidden_dim, 1, 0.5);
-  const Eigen::MatrixXd A = random_matrix(o.feature_dim, o.hidden_dim, 1.0 / std::sqrt(o.hidden_dim));
+  const Eigen::MatrixXd A =
+      random_matrix(o.feature_dim, o.hidden_dim, 1.0 / std::sqrt(o.hidden_dim));
   const Eigen::MatrixXd d = random_matrix(o.feature_dim, 1, 0.1);
 
   std::mt19937_64 rng(o.sample_seed);
@@ -35,23 +35,26 @@ FeatureCache MakeSyntheticCache(const SyntheticCacheOptions& o) {
   cache.metadata.class_names = o.class_names;
   cache.metadata.feature_dim = o.feature_dim;
   const int copies = o.mirror_pairs ? 2 : 1;
-  const int64_t n = static_cast<int64_t>(o.class_names.size()) * o.samples_per_class * copies;
+  const int64_t n =
+      static_cast<int64_t>(o.class_names.size()) * o.samples_per_class * copies;
   cache.num_samples = n;
   cache.features.resize(n * o.feature_dim);
   int64_t row = 0;
   int32_t source = 0;
   // Appends the sample of rotation R (viewpoint in radians) at `row`.
-  auto append = [&](const Eigen::Matrix3d& R, double az, double el, double th, int32_t cls,
-                    const std::string& id) {
+  auto append = [&](const Eigen::Matrix3d& R, double az, double el, double th,
+                    int32_t cls, const std::string& id) {
     Eigen::Matrix<double, 9, 1> x;
     for (int i = 0; i < 9; ++i) x(i) = R(i / 3, i % 3);
     const Eigen::VectorXd h = (B * x + c).array().tanh();
     const Eigen::VectorXd f = (A * h + d).cwiseMax(0.0);
     for (int j = 0; j < o.feature_dim; ++j) {
-      cache.features[row * o.feature_dim + j] = static_cast<float>(f(j) + o.noise_sigma * normal(rng));
+      cache.features[row * o.feature_dim + j] =
+          static_cast<float>(f(j) + o.noise_sigma * normal(rng));
     }
     cache.rotations.push_back(R);
-    cache.viewpoints.push_back({so3::RadToDeg(az), so3::RadToDeg(el), so3::RadToDeg(th)});
+    cache.viewpoints.push_back(
+        {so3::RadToDeg(az), so3::RadToDeg(el), so3::RadToDeg(th)});
     cache.class_ids.push_back(cls);
     cache.sample_ids.push_back(id);
     cache.source_index.push_back(source);
@@ -77,7 +80,8 @@ FeatureCache MakeSyntheticCache(const SyntheticCacheOptions& o) {
       append(R, az, el, th, static_cast<int32_t>(cls), id);
       // The mirror image's sample: R(-a, e, -t), as the caching tool's flip.
       if (o.mirror_pairs) {
-        append(so3::FlipRotation(R), -az, el, -th, static_cast<int32_t>(cls), id + "_f");
+        append(so3::FlipRotation(R), -az, el, -th, static_cast<int32_t>(cls),
+               id + "_f");
       }
     }
   }

@@ -17,15 +17,14 @@ namespace posereg::train {
 // The cache's samples as ground truth (PASCAL3D+ class ids). Throws
 // std::runtime_error naming the cache when a class name is not a PASCAL3D+
 // category.
-std::vector<eval::PoseGroundTruth> CacheGroundTruth(const features::FeatureCache& cache,
-                                                    const std::string& cache_path);
+std::vector<eval::PoseGroundTruth> CacheGroundTruth(
+    const features::FeatureCache& cache, const std::string& cache_path);
 
 // Every sample predicted by its class's head. Throws std::runtime_error when
 // the feature dimensions differ or a class of the cache has no head.
-std::vector<eval::PosePrediction> PredictCacheWithHeads(const HeadSet& heads,
-                                                        const std::string& heads_path,
-                                                        const features::FeatureCache& cache,
-                                                        const std::string& cache_path);
+std::vector<eval::PosePrediction> PredictCacheWithHeads(
+    const HeadSet& heads, const std::string& heads_path,
+    const features::FeatureCache& cache, const std::string& cache_path);
 
 // Every test sample predicted as the robust mean (cost_functions/
 // rotation_averaging.h, Cauchy loss) of its category's training rotations.

@@ -12,7 +12,8 @@ namespace posereg::train {
 std::vector<MirrorPair> FindMirrorPairs(const features::FeatureCache& cache) {
   std::unordered_map<std::string, int64_t> index_of;
   index_of.reserve(cache.num_samples);
-  for (int64_t i = 0; i < cache.num_samples; ++i) index_of[cache.sample_ids[i]] = i;
+  for (int64_t i = 0; i < cache.num_samples; ++i)
+    index_of[cache.sample_ids[i]] = i;
   std::vector<MirrorPair> pairs;
   for (int64_t i = 0; i < cache.num_samples; ++i) {
     const auto it = index_of.find(cache.sample_ids[i] + kMirrorSuffix);

@@ -2,17 +2,16 @@
 // with the prediction for its mirror image. A horizontal flip maps the
 // object's rotation R to FlipRotation(R) = F R F, F = diag(-1, 1, 1), the
 // viewpoint (-a, e, -t) (src/so3/pascal3d_camera.h), and FlipRotation is an
-// involution, so the mirror image's prediction P' maps back to FlipRotation(P').
-// The fused rotation is the rotation average (cost_functions/
+// involution, so the mirror image's prediction P' maps back to
+// FlipRotation(P'). The fused rotation is the rotation average (cost_functions/
 // rotation_averaging.h, squared geodesic distances) of P and FlipRotation(P');
 // for two rotations that is their geodesic midpoint.
 #ifndef POSEREG_SRC_TRAIN_FLIP_TTA_H_
 #define POSEREG_SRC_TRAIN_FLIP_TTA_H_
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "src/features/feature_cache.h"
 

@@ -1,24 +1,23 @@
 #include "src/train/head_fitter.h"
 
+#include <ceres/ceres.h>
+#include <glog/logging.h>
 #include <omp.h>
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <fstream>
-#include <cmath>
 #include <numeric>
 #include <random>
 #include <stdexcept>
 
-#include <ceres/ceres.h>
-#include <glog/logging.h>
-
 #include "cost_functions/rotation_averaging.h"
 #include "network/model_file.h"
 #include "network/optimizer.h"
-#include "src/util/atomic_file.h"
 #include "src/so3/distance.h"
+#include "src/util/atomic_file.h"
 
 namespace posereg::train {
 namespace {
@@ -41,18 +40,20 @@ double Median(std::vector<double> v) {
 }
 
 // Validation errors in degrees.
-std::vector<double> ErrorsDeg(network::Network* head, RotationParam param, const ClassData& data,
-                              int chunk) {
-  const std::vector<Eigen::Matrix3d> predicted =
-      PredictRotations(head, param, data.data.features, data.data.num_samples, chunk);
+std::vector<double> ErrorsDeg(network::Network* head, RotationParam param,
+                              const ClassData& data, int chunk) {
+  const std::vector<Eigen::Matrix3d> predicted = PredictRotations(
+      head, param, data.data.features, data.data.num_samples, chunk);
   std::vector<double> errors(predicted.size());
   for (size_t i = 0; i < predicted.size(); ++i) {
-    errors[i] = so3::RadToDeg(so3::GeodesicDistance(predicted[i], data.rotations[i]));
+    errors[i] =
+        so3::RadToDeg(so3::GeodesicDistance(predicted[i], data.rotations[i]));
   }
   return errors;
 }
 
-network::ParameterT<float>* RequireParameter(network::Network* head, const std::string& name) {
+network::ParameterT<float>* RequireParameter(network::Network* head,
+                                             const std::string& name) {
   network::ParameterT<float>* p = head->parameter(name);
   CHECK(p != nullptr) << "head has no parameter " << name;
   return p;
@@ -60,13 +61,16 @@ network::ParameterT<float>* RequireParameter(network::Network* head, const std::
 
 // Output bias at the category's robust mean rotation; output weights scaled
 // down so that every sample starts near it.
-void InitializeFromMeanRotation(const FitOptions& options, const ClassData& train,
+void InitializeFromMeanRotation(const FitOptions& options,
+                                const ClassData& train,
                                 network::Network* head) {
   cost_functions::RotationAveragingOptions averaging;
   averaging.loss = cost_functions::RobustLoss::kCauchy;
   averaging.loss_scale = 0.3;
-  const auto mean = cost_functions::AverageRotations(train.rotations, {}, averaging);
-  const Eigen::Matrix3d R = mean.success ? mean.rotation : Eigen::Matrix3d::Identity();
+  const auto mean =
+      cost_functions::AverageRotations(train.rotations, {}, averaging);
+  const Eigen::Matrix3d R =
+      mean.success ? mean.rotation : Eigen::Matrix3d::Identity();
   network::ParameterT<float>* weight = RequireParameter(head, "fc_out.weight");
   network::ParameterT<float>* bias = RequireParameter(head, "fc_out.bias");
   for (int64_t k = 0; k < weight->value.size(); ++k) {
@@ -76,15 +80,19 @@ void InitializeFromMeanRotation(const FitOptions& options, const ClassData& trai
     // pi tanh(b) = Log(R): b = atanh(Log(R) / pi), kept off tanh's flat tails.
     const Eigen::Vector3d w = so3::Log(R);
     for (int k = 0; k < 3; ++k) {
-      bias->value.data()[k] = static_cast<float>(std::atanh(std::clamp(w(k) / so3::kPi, -0.95, 0.95)));
+      bias->value.data()[k] = static_cast<float>(
+          std::atanh(std::clamp(w(k) / so3::kPi, -0.95, 0.95)));
     }
   } else {
     const Eigen::Vector4d q = so3::RotationToQuaternion(R);
-    for (int k = 0; k < 4; ++k) bias->value.data()[k] = static_cast<float>(q(k));
+    for (int k = 0; k < 4; ++k)
+      bias->value.data()[k] = static_cast<float>(q(k));
   }
 }
 
-std::string StageName(bool mse, const HeadLoss& loss) { return mse ? "mse" : loss.ToString(); }
+std::string StageName(bool mse, const HeadLoss& loss) {
+  return mse ? "mse" : loss.ToString();
+}
 
 HeadLoss MseLoss() {
   HeadLoss l;
@@ -114,13 +122,15 @@ struct FitContext {
   int units_done = 0;
   int resume_units = 0;
   int checkpoints_written = 0;
-  double elapsed_before = 0;  // wall time of the interrupted run(s)
+  double elapsed_before = 0;      // wall time of the interrupted run(s)
   double validation_seconds = 0;  // spent in ValMedErr, excluded from Elapsed
   std::vector<std::vector<float>> saved_buffers;
 
   bool resuming() const { return resume_units > 0; }
   // Training wall time so far (validation for the log excluded).
-  double Elapsed() const { return elapsed_before + Seconds(start) - validation_seconds; }
+  double Elapsed() const {
+    return elapsed_before + Seconds(start) - validation_seconds;
+  }
   // True (and counted) when the resumed run already did this unit of work.
   bool AlreadyDone() {
     if (units_done >= resume_units) return false;
@@ -142,10 +152,10 @@ struct FitContext {
       const auto& b = head->buffers()[i]->value;
       saved_buffers[i].assign(b.data(), b.data() + b.size());
     }
-    RecomputeBatchNormStatistics(head, train.data.features, train.data.num_samples,
-                                 options.chunk_size);
-    const double mederr =
-        Median(ErrorsDeg(head, options.representation, *val, options.chunk_size));
+    RecomputeBatchNormStatistics(head, train.data.features,
+                                 train.data.num_samples, options.chunk_size);
+    const double mederr = Median(
+        ErrorsDeg(head, options.representation, *val, options.chunk_size));
     for (size_t i = 0; i < head->buffers().size(); ++i) {
       std::copy(saved_buffers[i].begin(), saved_buffers[i].end(),
                 head->buffers()[i]->value.data());
@@ -153,7 +163,8 @@ struct FitContext {
     validation_seconds += Seconds(begin);
     return mederr;
   }
-  void Record(const std::string& stage, int iteration, double cost, int64_t evaluations) {
+  void Record(const std::string& stage, int iteration, double cost,
+              int64_t evaluations) {
     IterationRecord r;
     r.class_name = class_name;
     r.solver = SolverName(options.solver);
@@ -179,7 +190,8 @@ void FitContext::FinishUnit(network::Optimizer* optimizer) {
     util::HdfFile file(tmp, util::HdfFile::Mode::kCreate);
     network::SaveNetwork(file, "/head", *head);
     std::string error;
-    if (optimizer && !network::SaveOptimizerState(file, "/optimizer", *optimizer, &error)) {
+    if (optimizer &&
+        !network::SaveOptimizerState(file, "/optimizer", *optimizer, &error)) {
       throw std::runtime_error(error);
     }
     file.SetAttribute("/", "fingerprint", fingerprint);
@@ -190,24 +202,27 @@ void FitContext::FinishUnit(network::Optimizer* optimizer) {
     file.SetAttribute("/", "elapsed_seconds", Elapsed());
   }
   std::string error;
-  if (!util::CommitTemporary(tmp, progress_path, &error)) throw std::runtime_error(error);
+  if (!util::CommitTemporary(tmp, progress_path, &error))
+    throw std::runtime_error(error);
   ++checkpoints_written;
   if (options.interrupt_after_checkpoints > 0 &&
       checkpoints_written >= options.interrupt_after_checkpoints) {
     throw FitInterrupted("class " + class_name + ": interrupted after " +
-                         std::to_string(checkpoints_written) + " checkpoints (" +
-                         progress_path + ")");
+                         std::to_string(checkpoints_written) +
+                         " checkpoints (" + progress_path + ")");
   }
 }
 
 // Loads an unfinished head's state written by FinishUnit; false (and the
 // head untouched) when there is none or it is from other settings.
 bool LoadProgress(FitContext& ctx) {
-  if (ctx.progress_path.empty() || !util::FileExists(ctx.progress_path)) return false;
+  if (ctx.progress_path.empty() || !util::FileExists(ctx.progress_path))
+    return false;
   util::HdfFile file(ctx.progress_path, util::HdfFile::Mode::kRead);
   if (!file.HasAttribute("/", "fingerprint") ||
       file.GetStringAttribute("/", "fingerprint") != ctx.fingerprint) {
-    LOG(WARNING) << ctx.progress_path << " is from other settings; training afresh";
+    LOG(WARNING) << ctx.progress_path
+                 << " is from other settings; training afresh";
     return false;
   }
   std::string error;
@@ -224,12 +239,13 @@ bool LoadProgress(FitContext& ctx) {
   return true;
 }
 
-[[noreturn]] void Diverged(const FitContext& ctx, const std::string& stage, int iteration,
-                           double cost) {
-  throw std::runtime_error("class " + ctx.class_name + ": training cost became " +
-                           std::to_string(cost) + " in stage " + stage + " at iteration " +
-                           std::to_string(iteration) +
-                           " (diverged: lower the learning rate or check the features)");
+[[noreturn]] void Diverged(const FitContext& ctx, const std::string& stage,
+                           int iteration, double cost) {
+  throw std::runtime_error(
+      "class " + ctx.class_name + ": training cost became " +
+      std::to_string(cost) + " in stage " + stage + " at iteration " +
+      std::to_string(iteration) +
+      " (diverged: lower the learning rate or check the features)");
 }
 
 // ---------------------------------------------------------------------------
@@ -255,11 +271,13 @@ void RunFirstOrder(FitContext& ctx) {
   }
   network::LearningRateSchedule schedule;
   std::string error;
-  CHECK(network::LearningRateSchedule::Parse(o.schedule, o.learning_rate, &schedule, &error))
+  CHECK(network::LearningRateSchedule::Parse(o.schedule, o.learning_rate,
+                                             &schedule, &error))
       << error;
   if (ctx.resuming()) {
     util::HdfFile file(ctx.progress_path, util::HdfFile::Mode::kRead);
-    if (!network::LoadOptimizerState(file, "/optimizer", optimizer.get(), &error)) {
+    if (!network::LoadOptimizerState(file, "/optimizer", optimizer.get(),
+                                     &error)) {
       throw std::runtime_error(error);
     }
   }
@@ -297,18 +315,22 @@ void RunFirstOrder(FitContext& ctx) {
         if (rows < 2) break;
         float* dst = batch_features.data();
         for (int i = 0; i < rows; ++i) {
-          std::copy_n(ctx.train.data.features + order[begin + i] * d, d, dst + i * d);
+          std::copy_n(ctx.train.data.features + order[begin + i] * d, d,
+                      dst + i * d);
         }
-        const network::Tensor input = batch_features.ViewAs(network::Shape{rows, static_cast<int>(d)});
+        const network::Tensor input =
+            batch_features.ViewAs(network::Shape{rows, static_cast<int>(d)});
         const network::Tensor& output = head->Forward(input);
         network::Tensor grad = grad_output.ViewAs(network::Shape{rows, m});
         double batch_loss = 0;
         for (int i = 0; i < rows; ++i) {
           double out[4], g[4];
           for (int j = 0; j < m; ++j) out[j] = output.data()[i * m + j];
-          batch_loss += cost_functions::HeadSampleLoss(o.representation, loss, out,
-                                                       ctx.train.data.targets[order[begin + i]], g);
-          for (int j = 0; j < m; ++j) grad.data()[i * m + j] = static_cast<float>(g[j] / rows);
+          batch_loss += cost_functions::HeadSampleLoss(
+              o.representation, loss, out,
+              ctx.train.data.targets[order[begin + i]], g);
+          for (int j = 0; j < m; ++j)
+            grad.data()[i * m + j] = static_cast<float>(g[j] / rows);
         }
         if (!std::isfinite(batch_loss)) Diverged(ctx, name, epoch, batch_loss);
         head->Backward(grad);
@@ -335,20 +357,26 @@ class LoggingCallback : public ceres::IterationCallback {
  public:
   LoggingCallback(FitContext* ctx, std::string stage, const double* parameters,
                   std::function<void(const double*)> write_back,
-                  const std::function<int64_t()>& evaluations, int iteration_offset)
+                  const std::function<int64_t()>& evaluations,
+                  int iteration_offset)
       : ctx_(ctx),
         stage_(std::move(stage)),
         parameters_(parameters),
         write_back_(std::move(write_back)),
         evaluations_(evaluations),
         offset_(iteration_offset) {}
-  ceres::CallbackReturnType operator()(const ceres::IterationSummary& summary) override {
-    if (!std::isfinite(summary.cost)) Diverged(*ctx_, stage_, summary.iteration, summary.cost);
+  ceres::CallbackReturnType operator()(
+      const ceres::IterationSummary& summary) override {
+    if (!std::isfinite(summary.cost))
+      Diverged(*ctx_, stage_, summary.iteration, summary.cost);
     if (summary.iteration % ctx_->options.log_every == 0) {
-      write_back_(parameters_);  // the accepted iterate, not a line-search trial
-      ctx_->Record(stage_, offset_ + summary.iteration, summary.cost, evaluations_());
+      write_back_(
+          parameters_);  // the accepted iterate, not a line-search trial
+      ctx_->Record(stage_, offset_ + summary.iteration, summary.cost,
+                   evaluations_());
     }
-    return ctx_->OutOfTime() ? ceres::SOLVER_TERMINATE_SUCCESSFULLY : ceres::SOLVER_CONTINUE;
+    return ctx_->OutOfTime() ? ceres::SOLVER_TERMINATE_SUCCESSFULLY
+                             : ceres::SOLVER_CONTINUE;
   }
 
  private:
@@ -368,28 +396,30 @@ ceres::LineSearchDirectionType ParseDirection(const std::string& name) {
 }
 
 // L-BFGS (or another line-search direction) over all head parameters.
-void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss, const std::string& stage,
-                               int max_iterations);
+void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss,
+                               const std::string& stage, int max_iterations);
 
 // Runs max_iterations in segments of o.lbfgs_segment_iterations, each one
 // unit of work (checkpointed). Every segment runs even after convergence
 // (it then stops at once), so that the sequence of units is fixed.
-void RunGradientProblem(FitContext& ctx, const HeadLoss& loss, const std::string& stage,
-                        int max_iterations) {
+void RunGradientProblem(FitContext& ctx, const HeadLoss& loss,
+                        const std::string& stage, int max_iterations) {
   const int segment = std::max(1, ctx.options.lbfgs_segment_iterations);
   for (int done = 0; done < max_iterations; done += segment) {
     if (ctx.AlreadyDone()) continue;
     if (ctx.OutOfTime()) return;
-    RunGradientProblemSegment(ctx, loss, stage, std::min(segment, max_iterations - done));
+    RunGradientProblemSegment(ctx, loss, stage,
+                              std::min(segment, max_iterations - done));
     ctx.FinishUnit(nullptr);
   }
 }
 
-void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss, const std::string& stage,
-                               int max_iterations) {
+void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss,
+                               const std::string& stage, int max_iterations) {
   const FitOptions& o = ctx.options;
   network::Network* head = ctx.head;
-  cost_functions::HeadObjective objective(head, o.representation, &ctx.train.data, o.chunk_size);
+  cost_functions::HeadObjective objective(head, o.representation,
+                                          &ctx.train.data, o.chunk_size);
   const int64_t p = head->num_parameters();
   std::vector<double> x(p);
   const float* values = head->flat_parameters().data();
@@ -410,16 +440,18 @@ void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss, const std:
     float* v = head->flat_parameters().data();
     for (int64_t k = 0; k < p; ++k) v[k] = static_cast<float>(params[k]);
   };
-  LoggingCallback callback(&ctx, stage, x.data(), write_back,
-                           [&] { return evaluations_before + function->evaluations(); },
-                           ctx.iteration);
+  LoggingCallback callback(
+      &ctx, stage, x.data(), write_back,
+      [&] { return evaluations_before + function->evaluations(); },
+      ctx.iteration);
   options.callbacks.push_back(&callback);
   ceres::GradientProblemSolver::Summary summary;
   ceres::Solve(options, problem, x.data(), &summary);
   write_back(x.data());
   ctx.gradient_evaluations = evaluations_before + function->evaluations();
   ctx.last_cost = summary.final_cost;
-  ctx.iteration += summary.iterations.empty() ? 0 : summary.iterations.back().iteration + 1;
+  ctx.iteration +=
+      summary.iterations.empty() ? 0 : summary.iterations.back().iteration + 1;
   VLOG(1) << ctx.class_name << " " << stage << ": " << summary.BriefReport();
 }
 
@@ -433,21 +465,26 @@ void RunOutputLayerLm(FitContext& ctx) {
   RecomputeBatchNormStatistics(head, ctx.train.data.features, n, o.chunk_size);
   const int out_layer = head->LayerIndex("fc_out");
   const int hidden_layer = out_layer - 1;
-  const int hidden_dim = static_cast<int>(head->output_shape(hidden_layer).NumElements());
+  const int hidden_dim =
+      static_cast<int>(head->output_shape(hidden_layer).NumElements());
   const int64_t d = ctx.train.data.feature_dim;
   std::vector<float> hidden(n * hidden_dim);
   head->SetTraining(false);
   for (int64_t begin = 0; begin < n; begin += o.chunk_size) {
-    const int rows = static_cast<int>(std::min<int64_t>(o.chunk_size, n - begin));
-    const network::Tensor input = network::Tensor::View(ctx.train.data.features + begin * d,
-                                                        network::Shape{rows, static_cast<int>(d)});
+    const int rows =
+        static_cast<int>(std::min<int64_t>(o.chunk_size, n - begin));
+    const network::Tensor input =
+        network::Tensor::View(ctx.train.data.features + begin * d,
+                              network::Shape{rows, static_cast<int>(d)});
     const network::Tensor& h = head->ForwardTo(input, hidden_layer);
-    std::copy_n(h.data(), static_cast<int64_t>(rows) * hidden_dim, hidden.data() + begin * hidden_dim);
+    std::copy_n(h.data(), static_cast<int64_t>(rows) * hidden_dim,
+                hidden.data() + begin * hidden_dim);
   }
   network::ParameterT<float>* weight = RequireParameter(head, "fc_out.weight");
   network::ParameterT<float>* bias = RequireParameter(head, "fc_out.bias");
   const int outputs = cost_functions::NumOutputs(o.representation);
-  std::vector<double> W(weight->value.data(), weight->value.data() + outputs * hidden_dim);
+  std::vector<double> W(weight->value.data(),
+                        weight->value.data() + outputs * hidden_dim);
   std::vector<double> b(bias->value.data(), bias->value.data() + outputs);
   double tanh_scale = so3::kPi;
   if (o.representation == RotationParam::kAxisAngle) {
@@ -461,15 +498,16 @@ void RunOutputLayerLm(FitContext& ctx) {
     loss.robust = HeadLoss::Robust::kAngle;
     loss.scale = 1e-3;
   }
-  std::unique_ptr<ceres::LossFunction> robust(cost_functions::MakeCeresLoss(loss.robust, loss.scale));
+  std::unique_ptr<ceres::LossFunction> robust(
+      cost_functions::MakeCeresLoss(loss.robust, loss.scale));
   ceres::Problem::Options problem_options;
   problem_options.loss_function_ownership = ceres::DO_NOT_TAKE_OWNERSHIP;
   ceres::Problem problem(problem_options);
   for (int64_t i = 0; i < n; ++i) {
     problem.AddResidualBlock(
-        new cost_functions::OutputLayerCost(o.representation, tanh_scale,
-                                            hidden.data() + i * hidden_dim, hidden_dim,
-                                            &ctx.train.data.targets[i]),
+        new cost_functions::OutputLayerCost(
+            o.representation, tanh_scale, hidden.data() + i * hidden_dim,
+            hidden_dim, &ctx.train.data.targets[i]),
         robust.get(), W.data(), b.data());
   }
   ceres::Solver::Options options;
@@ -479,8 +517,10 @@ void RunOutputLayerLm(FitContext& ctx) {
   options.update_state_every_iteration = true;
   options.logging_type = ceres::SILENT;
   auto write_back = [&](const double*) {
-    for (size_t k = 0; k < W.size(); ++k) weight->value.data()[k] = static_cast<float>(W[k]);
-    for (size_t k = 0; k < b.size(); ++k) bias->value.data()[k] = static_cast<float>(b[k]);
+    for (size_t k = 0; k < W.size(); ++k)
+      weight->value.data()[k] = static_cast<float>(W[k]);
+    for (size_t k = 0; k < b.size(); ++k)
+      bias->value.data()[k] = static_cast<float>(b[k]);
   };
   int64_t lm_evaluations = 0;
   const int64_t evaluations_before = ctx.gradient_evaluations;
@@ -490,15 +530,17 @@ void RunOutputLayerLm(FitContext& ctx) {
     LoggingCallback* inner;
     int64_t* evaluations;
     int64_t n;
-    ceres::CallbackReturnType operator()(const ceres::IterationSummary& s) override {
+    ceres::CallbackReturnType operator()(
+        const ceres::IterationSummary& s) override {
       ++*evaluations;
       ceres::IterationSummary scaled = s;
       scaled.cost = 2 * s.cost / n;
       return (*inner)(scaled);
     }
   };
-  LoggingCallback logging(&ctx, "lm:" + loss.ToString(), nullptr, write_back,
-                          [&] { return evaluations_before + lm_evaluations; }, ctx.iteration);
+  LoggingCallback logging(
+      &ctx, "lm:" + loss.ToString(), nullptr, write_back,
+      [&] { return evaluations_before + lm_evaluations; }, ctx.iteration);
   MeanCostCallback callback;
   callback.inner = &logging;
   callback.evaluations = &lm_evaluations;
@@ -534,20 +576,29 @@ void RunCeres(FitContext& ctx) {
 }  // namespace
 
 bool ParseSolver(const std::string& name, Solver* solver) {
-  if (name == "ceres_lbfgs") *solver = Solver::kCeresLbfgs;
-  else if (name == "ceres_lm") *solver = Solver::kCeresLm;
-  else if (name == "adam") *solver = Solver::kAdam;
-  else if (name == "sgd") *solver = Solver::kSgd;
-  else return false;
+  if (name == "ceres_lbfgs")
+    *solver = Solver::kCeresLbfgs;
+  else if (name == "ceres_lm")
+    *solver = Solver::kCeresLm;
+  else if (name == "adam")
+    *solver = Solver::kAdam;
+  else if (name == "sgd")
+    *solver = Solver::kSgd;
+  else
+    return false;
   return true;
 }
 
 const char* SolverName(Solver solver) {
   switch (solver) {
-    case Solver::kCeresLbfgs: return "ceres_lbfgs";
-    case Solver::kCeresLm: return "ceres_lm";
-    case Solver::kAdam: return "adam";
-    case Solver::kSgd: return "sgd";
+    case Solver::kCeresLbfgs:
+      return "ceres_lbfgs";
+    case Solver::kCeresLm:
+      return "ceres_lm";
+    case Solver::kAdam:
+      return "adam";
+    case Solver::kSgd:
+      return "sgd";
   }
   return "?";
 }
@@ -561,12 +612,17 @@ bool FitOptions::Check(std::string* error) const {
     return fail("--solver=ceres_lm needs at least one hidden layer (--hidden)");
   }
   for (int h : hidden) {
-    if (h <= 0) return fail("--hidden: sizes must be positive, got " + std::to_string(h));
+    if (h <= 0)
+      return fail("--hidden: sizes must be positive, got " + std::to_string(h));
   }
-  if (!stage1 && !stage2) return fail("both stages are disabled: nothing to train");
-  if (batch_size < 2) return fail("--batch_size must be at least 2 (BatchNorm), got " + std::to_string(batch_size));
+  if (!stage1 && !stage2)
+    return fail("both stages are disabled: nothing to train");
+  if (batch_size < 2)
+    return fail("--batch_size must be at least 2 (BatchNorm), got " +
+                std::to_string(batch_size));
   if (!(learning_rate > 0)) return fail("--learning_rate must be positive");
-  if (stage1_epochs < 0 || stage2_epochs < 0 || stage1_iterations < 0 || stage2_iterations < 0) {
+  if (stage1_epochs < 0 || stage2_epochs < 0 || stage1_iterations < 0 ||
+      stage2_iterations < 0) {
     return fail("epochs and iterations must be >= 0");
   }
   if (chunk_size < 2) return fail("--chunk_size must be at least 2");
@@ -576,12 +632,14 @@ bool FitOptions::Check(std::string* error) const {
                 "' (lbfgs, bfgs, ncg, steepest)");
   }
   network::LearningRateSchedule schedule;
-  if (!network::LearningRateSchedule::Parse(this->schedule, learning_rate, &schedule, error)) {
+  if (!network::LearningRateSchedule::Parse(this->schedule, learning_rate,
+                                            &schedule, error)) {
     return false;
   }
   if (log_every < 1) return fail("--log_every must be >= 1");
   if (lbfgs_segment_iterations < 1) return fail("--lbfgs_segment must be >= 1");
-  if (interrupt_after_checkpoints < 0) return fail("interrupt_after_checkpoints must be >= 0");
+  if (interrupt_after_checkpoints < 0)
+    return fail("interrupt_after_checkpoints must be >= 0");
   return true;
 }
 
@@ -590,21 +648,26 @@ ClassData GatherClass(const features::FeatureCache& cache, int32_t class_id) {
   const int64_t d = cache.metadata.feature_dim;
   const std::vector<int64_t> rows = cache.IndicesOfClass(class_id);
   const bool consecutive =
-      !rows.empty() && rows.back() - rows.front() + 1 == static_cast<int64_t>(rows.size());
+      !rows.empty() &&
+      rows.back() - rows.front() + 1 == static_cast<int64_t>(rows.size());
   if (!consecutive) out.features.resize(rows.size() * d);
   for (size_t i = 0; i < rows.size(); ++i) {
-    if (!consecutive) std::copy_n(cache.feature_row(rows[i]), d, out.features.data() + i * d);
+    if (!consecutive)
+      std::copy_n(cache.feature_row(rows[i]), d, out.features.data() + i * d);
     out.rotations.push_back(cache.rotations[rows[i]]);
     out.data.targets.emplace_back(cache.rotations[rows[i]]);
   }
-  out.data.features = consecutive ? cache.feature_row(rows.front()) : out.features.data();
+  out.data.features =
+      consecutive ? cache.feature_row(rows.front()) : out.features.data();
   out.data.num_samples = static_cast<int64_t>(rows.size());
   out.data.feature_dim = d;
   return out;
 }
 
-std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head, RotationParam param,
-                                              const float* features, int64_t n, int chunk_size) {
+std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
+                                              RotationParam param,
+                                              const float* features, int64_t n,
+                                              int chunk_size) {
   const int64_t d = head->input_shape().NumElements();
   const int m = cost_functions::NumOutputs(param);
   const bool was_training = head->training();
@@ -612,8 +675,8 @@ std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head, RotationPa
   std::vector<Eigen::Matrix3d> out(n);
   for (int64_t begin = 0; begin < n; begin += chunk_size) {
     const int rows = static_cast<int>(std::min<int64_t>(chunk_size, n - begin));
-    const network::Tensor input =
-        network::Tensor::View(features + begin * d, network::Shape{rows, static_cast<int>(d)});
+    const network::Tensor input = network::Tensor::View(
+        features + begin * d, network::Shape{rows, static_cast<int>(d)});
     const network::Tensor& y = head->Forward(input);
     for (int i = 0; i < rows; ++i) {
       double o[4];
@@ -625,8 +688,8 @@ std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head, RotationPa
   return out;
 }
 
-void RecomputeBatchNormStatistics(network::Network* head, const float* features, int64_t n,
-                                  int chunk_size) {
+void RecomputeBatchNormStatistics(network::Network* head, const float* features,
+                                  int64_t n, int chunk_size) {
   const int64_t d = head->input_shape().NumElements();
   const bool was_training = head->training();
   head->SetTraining(false);
@@ -636,9 +699,10 @@ void RecomputeBatchNormStatistics(network::Network* head, const float* features,
     const int64_t channels = head->output_shape(layer - 1).NumElements();
     std::vector<double> sum(channels, 0.0), sum_sq(channels, 0.0);
     for (int64_t begin = 0; begin < n; begin += chunk_size) {
-      const int rows = static_cast<int>(std::min<int64_t>(chunk_size, n - begin));
-      const network::Tensor input =
-          network::Tensor::View(features + begin * d, network::Shape{rows, static_cast<int>(d)});
+      const int rows =
+          static_cast<int>(std::min<int64_t>(chunk_size, n - begin));
+      const network::Tensor input = network::Tensor::View(
+          features + begin * d, network::Shape{rows, static_cast<int>(d)});
       const network::Tensor& x = head->ForwardTo(input, layer - 1);
       for (int i = 0; i < rows; ++i) {
         const float* row = x.data() + i * channels;
@@ -651,7 +715,8 @@ void RecomputeBatchNormStatistics(network::Network* head, const float* features,
     const std::string& name = head->layer(layer).name();
     network::BufferT<float>* mean = head->buffer(name + ".running_mean");
     network::BufferT<float>* var = head->buffer(name + ".running_var");
-    CHECK(mean && var) << "BatchNorm layer " << name << " has no running statistics";
+    CHECK(mean && var) << "BatchNorm layer " << name
+                       << " has no running statistics";
     for (int64_t c = 0; c < channels; ++c) {
       const double mu = sum[c] / n;
       // Unbiased, as PyTorch stores running_var.
@@ -663,8 +728,8 @@ void RecomputeBatchNormStatistics(network::Network* head, const float* features,
   head->SetTraining(was_training);
 }
 
-std::unique_ptr<network::Network> MakeHead(const FitOptions& options, int64_t feature_dim,
-                                           uint64_t seed) {
+std::unique_ptr<network::Network> MakeHead(const FitOptions& options,
+                                           int64_t feature_dim, uint64_t seed) {
   network::PoseHeadOptions head;
   head.input_dim = static_cast<int>(feature_dim);
   head.hidden = options.hidden;
@@ -676,19 +741,22 @@ std::unique_ptr<network::Network> MakeHead(const FitOptions& options, int64_t fe
   return std::make_unique<network::Network>(network::PoseHeadSpec(head));
 }
 
-HeadFitResult FitHead(const FitOptions& options, const std::string& class_name,
-                      const ClassData& train, const ClassData* val, network::Network* head,
-                      const std::function<void(const IterationRecord&)>& on_record,
-                      const std::string& progress_path, const std::string& fingerprint) {
+HeadFitResult FitHead(
+    const FitOptions& options, const std::string& class_name,
+    const ClassData& train, const ClassData* val, network::Network* head,
+    const std::function<void(const IterationRecord&)>& on_record,
+    const std::string& progress_path, const std::string& fingerprint) {
   if (train.data.num_samples < 2) {
-    throw std::runtime_error("class " + class_name + ": needs at least 2 training samples, has " +
+    throw std::runtime_error("class " + class_name +
+                             ": needs at least 2 training samples, has " +
                              std::to_string(train.data.num_samples));
   }
   FitContext ctx{options, class_name, train, val, head, on_record};
   ctx.progress_path = progress_path;
   ctx.fingerprint = fingerprint;
   if (!LoadProgress(ctx)) {
-    if (options.init_from_mean) InitializeFromMeanRotation(options, train, head);
+    if (options.init_from_mean)
+      InitializeFromMeanRotation(options, train, head);
     ctx.Record("init", 0, 0.0, 0);
   }
   if (options.solver == Solver::kAdam || options.solver == Solver::kSgd) {
@@ -701,8 +769,8 @@ HeadFitResult FitHead(const FitOptions& options, const std::string& class_name,
   // run lag behind its last parameters, and the Ceres objectives never
   // produce them. ceres_lm ends with an LM solve on exactly these statistics.
   if (options.solver != Solver::kCeresLm) {
-    RecomputeBatchNormStatistics(head, train.data.features, train.data.num_samples,
-                                 options.chunk_size);
+    RecomputeBatchNormStatistics(head, train.data.features,
+                                 train.data.num_samples, options.chunk_size);
   }
   HeadFitResult result;
   result.class_name = class_name;
@@ -713,11 +781,12 @@ HeadFitResult FitHead(const FitOptions& options, const std::string& class_name,
   result.gradient_evaluations = ctx.gradient_evaluations;
   result.stop_reason = ctx.OutOfTime() ? "time limit" : "finished";
   if (val && val->data.num_samples > 0) {
-    const std::vector<double> errors = ErrorsDeg(head, options.representation, *val, options.chunk_size);
+    const std::vector<double> errors =
+        ErrorsDeg(head, options.representation, *val, options.chunk_size);
     result.val_mederr_deg = Median(errors);
-    result.val_acc_pi6 =
-        std::count_if(errors.begin(), errors.end(), [](double e) { return e <= 30.0; }) /
-        static_cast<double>(errors.size());
+    result.val_acc_pi6 = std::count_if(errors.begin(), errors.end(),
+                                       [](double e) { return e <= 30.0; }) /
+                         static_cast<double>(errors.size());
   }
   return result;
 }
@@ -746,16 +815,18 @@ class CsvLog {
     out_.open(path, std::ios::app);
     if (!out_) throw std::runtime_error("cannot write log " + path);
     if (!exists) {
-      out_ << "class,solver,stage,iteration,wall_seconds,train_cost,val_mederr_deg,"
+      out_ << "class,solver,stage,iteration,wall_seconds,train_cost,val_mederr_"
+              "deg,"
               "gradient_evaluations\n";
     }
   }
   void Write(const IterationRecord& r) {
     if (!out_.is_open()) return;
     char buf[256];
-    std::snprintf(buf, sizeof(buf), "%s,%s,%s,%d,%.4f,%.9g,%.6f,%lld\n", r.class_name.c_str(),
-                  r.solver.c_str(), r.stage.c_str(), r.iteration, r.wall_seconds, r.train_cost,
-                  r.val_mederr_deg, static_cast<long long>(r.gradient_evaluations));
+    std::snprintf(buf, sizeof(buf), "%s,%s,%s,%d,%.4f,%.9g,%.6f,%lld\n",
+                  r.class_name.c_str(), r.solver.c_str(), r.stage.c_str(),
+                  r.iteration, r.wall_seconds, r.train_cost, r.val_mederr_deg,
+                  static_cast<long long>(r.gradient_evaluations));
     out_ << buf;
     out_.flush();
   }
@@ -775,21 +846,28 @@ std::string ProgressPath(const FitOptions& o, const std::string& class_name) {
 
 // A stable fingerprint of the options that change the result, so a
 // checkpoint from other settings is not silently reused.
-std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim, int64_t num_train) {
-  std::string s = std::string(SolverName(o.solver)) + "|" + RepresentationName(o.representation);
+std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim,
+                               int64_t num_train) {
+  std::string s = std::string(SolverName(o.solver)) + "|" +
+                  RepresentationName(o.representation);
   for (int h : o.hidden) s += "|" + std::to_string(h);
-  s += "|" + std::to_string(o.stage1) + std::to_string(o.stage2) + o.stage2_loss.ToString();
-  s += "|" + std::to_string(o.seed) + "|" + std::to_string(o.stage1_epochs) + "|" +
-       std::to_string(o.stage2_epochs) + "|" + std::to_string(o.batch_size) + "|" +
-       std::to_string(o.learning_rate) + "|" + o.schedule + "|" +
-       std::to_string(o.stage1_iterations) + "|" + std::to_string(o.stage2_iterations) + "|" +
-       o.line_search_direction + "|" + std::to_string(o.lm_rounds) + "|" +
-       std::to_string(o.lm_iterations) + "|" + std::to_string(o.lm_lbfgs_iterations) + "|" +
-       std::to_string(o.lbfgs_segment_iterations) + "|" + std::to_string(o.lbfgs_rank) + "|" +
-       std::to_string(o.momentum) + "|" + std::to_string(o.weight_decay) + "|" +
-       std::to_string(o.chunk_size) + "|" + std::to_string(o.batch_norm) + "|" +
-       std::to_string(o.init_from_mean) + "|" + std::to_string(o.init_output_scale) + "|" +
-       std::to_string(feature_dim) + "|" + std::to_string(num_train);
+  s += "|" + std::to_string(o.stage1) + std::to_string(o.stage2) +
+       o.stage2_loss.ToString();
+  s += "|" + std::to_string(o.seed) + "|" + std::to_string(o.stage1_epochs) +
+       "|" + std::to_string(o.stage2_epochs) + "|" +
+       std::to_string(o.batch_size) + "|" + std::to_string(o.learning_rate) +
+       "|" + o.schedule + "|" + std::to_string(o.stage1_iterations) + "|" +
+       std::to_string(o.stage2_iterations) + "|" + o.line_search_direction +
+       "|" + std::to_string(o.lm_rounds) + "|" +
+       std::to_string(o.lm_iterations) + "|" +
+       std::to_string(o.lm_lbfgs_iterations) + "|" +
+       std::to_string(o.lbfgs_segment_iterations) + "|" +
+       std::to_string(o.lbfgs_rank) + "|" + std::to_string(o.momentum) + "|" +
+       std::to_string(o.weight_decay) + "|" + std::to_string(o.chunk_size) +
+       "|" + std::to_string(o.batch_norm) + "|" +
+       std::to_string(o.init_from_mean) + "|" +
+       std::to_string(o.init_output_scale) + "|" + std::to_string(feature_dim) +
+       "|" + std::to_string(num_train);
   return s;
 }
 
@@ -797,7 +875,8 @@ std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim, int64_t
 
 std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
                                        const features::FeatureCache& train,
-                                       const features::FeatureCache* val, HeadSet* heads) {
+                                       const features::FeatureCache* val,
+                                       HeadSet* heads) {
   if (val) {
     if (val->metadata.feature_dim != train.metadata.feature_dim) {
       throw std::runtime_error("validation cache has feature dimension " +
@@ -806,7 +885,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
                                std::to_string(train.metadata.feature_dim));
     }
     if (val->metadata.class_names != train.metadata.class_names) {
-      throw std::runtime_error("validation and training caches list different classes");
+      throw std::runtime_error(
+          "validation and training caches list different classes");
     }
   }
   heads->representation = options.representation;
@@ -818,7 +898,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
   heads->heads.resize(train.metadata.class_names.size());
   if (!options.checkpoint_dir.empty()) {
     std::string error;
-    if (!util::MakeDirectories(options.checkpoint_dir, &error)) throw std::runtime_error(error);
+    if (!util::MakeDirectories(options.checkpoint_dir, &error))
+      throw std::runtime_error(error);
   }
   CsvLog log(options.log_csv);
   std::vector<HeadFitResult> results;
@@ -828,29 +909,34 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
     if (data.data.num_samples == 0) continue;
     ClassData val_data;
     if (val) val_data = GatherClass(*val, static_cast<int32_t>(cls));
-    const ClassData* val_ptr = val && val_data.data.num_samples > 0 ? &val_data : nullptr;
-    const std::string fingerprint =
-        OptionsFingerprint(options, train.metadata.feature_dim, data.data.num_samples);
+    const ClassData* val_ptr =
+        val && val_data.data.num_samples > 0 ? &val_data : nullptr;
+    const std::string fingerprint = OptionsFingerprint(
+        options, train.metadata.feature_dim, data.data.num_samples);
     // Resume: a finished class's checkpoint with the same settings is reused.
-    if (!options.checkpoint_dir.empty() && util::FileExists(CheckpointPath(options, name))) {
-      util::HdfFile file(CheckpointPath(options, name), util::HdfFile::Mode::kRead);
+    if (!options.checkpoint_dir.empty() &&
+        util::FileExists(CheckpointPath(options, name))) {
+      util::HdfFile file(CheckpointPath(options, name),
+                         util::HdfFile::Mode::kRead);
       std::string error;
       if (file.HasAttribute("/", "fingerprint") &&
           file.GetStringAttribute("/", "fingerprint") == fingerprint) {
         auto head = network::LoadNetwork<float>(file, "/head", &error);
         if (head) {
-          LOG(INFO) << name << ": finished head found in " << CheckpointPath(options, name);
+          LOG(INFO) << name << ": finished head found in "
+                    << CheckpointPath(options, name);
           HeadFitResult r;
           r.class_name = name;
           r.num_train = data.data.num_samples;
           r.num_val = val_ptr ? val_data.data.num_samples : 0;
           r.wall_seconds = file.GetDoubleAttribute("/", "wall_seconds");
           r.final_train_cost = file.GetDoubleAttribute("/", "final_train_cost");
-          r.gradient_evaluations = file.GetIntAttribute("/", "gradient_evaluations");
+          r.gradient_evaluations =
+              file.GetIntAttribute("/", "gradient_evaluations");
           r.stop_reason = "resumed from checkpoint";
           if (val_ptr) {
-            const auto errors = ErrorsDeg(head.get(), options.representation, val_data,
-                                          options.chunk_size);
+            const auto errors = ErrorsDeg(head.get(), options.representation,
+                                          val_data, options.chunk_size);
             r.val_mederr_deg = Median(errors);
             r.val_acc_pi6 = std::count_if(errors.begin(), errors.end(),
                                           [](double e) { return e <= 30.0; }) /
@@ -864,18 +950,23 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
       LOG(WARNING) << CheckpointPath(options, name)
                    << " is from other settings or unreadable; training afresh";
     }
-    auto head = MakeHead(options, train.metadata.feature_dim, options.seed * 7919 + cls);
-    LOG(INFO) << name << ": training a " << SolverName(options.solver) << " head on "
-              << data.data.num_samples << " samples ("
-              << (val_ptr ? std::to_string(val_data.data.num_samples) : std::string("no"))
+    auto head = MakeHead(options, train.metadata.feature_dim,
+                         options.seed * 7919 + cls);
+    LOG(INFO) << name << ": training a " << SolverName(options.solver)
+              << " head on " << data.data.num_samples << " samples ("
+              << (val_ptr ? std::to_string(val_data.data.num_samples)
+                          : std::string("no"))
               << " validation)";
-    HeadFitResult r = FitHead(options, name, data, val_ptr, head.get(),
-                              [&](const IterationRecord& rec) { log.Write(rec); },
-                              ProgressPath(options, name), fingerprint);
+    HeadFitResult r = FitHead(
+        options, name, data, val_ptr, head.get(),
+        [&](const IterationRecord& rec) { log.Write(rec); },
+        ProgressPath(options, name), fingerprint);
     LOG(INFO) << name << ": done in " << r.wall_seconds << " s, train cost "
               << r.final_train_cost
-              << (r.val_mederr_deg >= 0 ? ", val MedErr " + std::to_string(r.val_mederr_deg) + " deg"
-                                        : std::string());
+              << (r.val_mederr_deg >= 0
+                      ? ", val MedErr " + std::to_string(r.val_mederr_deg) +
+                            " deg"
+                      : std::string());
     if (!options.checkpoint_dir.empty()) {
       const std::string path = CheckpointPath(options, name);
       const std::string tmp = util::TemporaryPathFor(path);
@@ -888,8 +979,10 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
         file.SetAttribute("/", "gradient_evaluations", r.gradient_evaluations);
       }
       std::string error;
-      if (!util::CommitTemporary(tmp, path, &error)) throw std::runtime_error(error);
-      std::remove(ProgressPath(options, name).c_str());  // superseded by the finished head
+      if (!util::CommitTemporary(tmp, path, &error))
+        throw std::runtime_error(error);
+      std::remove(ProgressPath(options, name)
+                      .c_str());  // superseded by the finished head
     }
     heads->heads[cls] = std::move(head);
     results.push_back(r);
@@ -912,19 +1005,22 @@ void SaveHeads(const std::string& path, const HeadSet& description,
     util::HdfFile file(tmp, util::HdfFile::Mode::kCreate);
     file.SetAttribute("/", "format", std::string(kHeadsFormat));
     file.SetAttribute("/", "version", kHeadsVersion);
-    file.SetAttribute("/", "representation", std::string(RepresentationName(heads.representation)));
+    file.SetAttribute("/", "representation",
+                      std::string(RepresentationName(heads.representation)));
     file.SetAttribute("/", "feature_layer", heads.feature_layer);
     file.SetAttribute("/", "feature_model", heads.feature_model);
     file.SetAttribute("/", "feature_dim", heads.feature_dim);
     file.WriteStrings("/class_names", heads.class_names);
     for (size_t c = 0; c < heads.class_names.size(); ++c) {
       if (head_networks[c]) {
-        network::SaveNetwork(file, "/heads/" + heads.class_names[c], *head_networks[c]);
+        network::SaveNetwork(file, "/heads/" + heads.class_names[c],
+                             *head_networks[c]);
       }
     }
   }
   std::string error;
-  if (!util::CommitTemporary(tmp, path, &error)) throw std::runtime_error(error);
+  if (!util::CommitTemporary(tmp, path, &error))
+    throw std::runtime_error(error);
 }
 
 HeadSet LoadHeads(const std::string& path) {
@@ -932,8 +1028,9 @@ HeadSet LoadHeads(const std::string& path) {
     util::HdfFile file(path, util::HdfFile::Mode::kRead);
     if (!file.HasAttribute("/", "format") ||
         file.GetStringAttribute("/", "format") != kHeadsFormat) {
-      throw std::runtime_error(path + ": not a posereg heads file (attribute format != \"" +
-                               kHeadsFormat + "\")");
+      throw std::runtime_error(
+          path + ": not a posereg heads file (attribute format != \"" +
+          kHeadsFormat + "\")");
     }
     HeadSet heads;
     const std::string rep = file.GetStringAttribute("/", "representation");
@@ -942,7 +1039,8 @@ HeadSet LoadHeads(const std::string& path) {
     } else if (rep == "quaternion") {
       heads.representation = RotationParam::kQuaternion;
     } else {
-      throw std::runtime_error(path + ": representation: unknown value '" + rep + "'");
+      throw std::runtime_error(path + ": representation: unknown value '" +
+                               rep + "'");
     }
     heads.feature_layer = file.GetStringAttribute("/", "feature_layer");
     heads.feature_model = file.GetStringAttribute("/", "feature_model");
@@ -956,9 +1054,10 @@ HeadSet LoadHeads(const std::string& path) {
       heads.heads[c] = network::LoadNetwork<float>(file, group, &error);
       if (!heads.heads[c]) throw std::runtime_error(error);
       if (heads.heads[c]->input_shape().NumElements() != heads.feature_dim) {
-        throw std::runtime_error(path + ": " + group + ": head input size " +
-                                 std::to_string(heads.heads[c]->input_shape().NumElements()) +
-                                 " differs from feature_dim " + std::to_string(heads.feature_dim));
+        throw std::runtime_error(
+            path + ": " + group + ": head input size " +
+            std::to_string(heads.heads[c]->input_shape().NumElements()) +
+            " differs from feature_dim " + std::to_string(heads.feature_dim));
       }
     }
     return heads;

@@ -71,7 +71,7 @@ struct FitOptions {
   int lbfgs_segment_iterations = 100;
 
   // Book-keeping.
-  std::string log_csv;         // per-iteration log (appended per class)
+  std::string log_csv;  // per-iteration log (appended per class)
   // Empty: no checkpoints. Otherwise a finished head is kept as
   // <dir>/head_<class>.h5 and an unfinished one as
   // <dir>/head_<class>.progress.h5 (head, BatchNorm buffers, optimiser state,
@@ -82,8 +82,8 @@ struct FitOptions {
   // Testing aid: throw FitInterrupted right after writing this many in-class
   // checkpoints (0: never), as if the process had been killed there.
   int interrupt_after_checkpoints = 0;
-  int log_every = 1;           // iterations / epochs between log rows
-  double max_wall_seconds = 0; // 0: unlimited (per head)
+  int log_every = 1;            // iterations / epochs between log rows
+  double max_wall_seconds = 0;  // 0: unlimited (per head)
 
   bool Check(std::string* error) const;
 };
@@ -141,10 +141,9 @@ struct ClassData {
 ClassData GatherClass(const features::FeatureCache& cache, int32_t class_id);
 
 // Head predictions (inference mode) for N feature rows, as rotations.
-std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
-                                              cost_functions::RotationParam param,
-                                              const float* features, int64_t n,
-                                              int chunk_size = 1024);
+std::vector<Eigen::Matrix3d> PredictRotations(
+    network::Network* head, cost_functions::RotationParam param,
+    const float* features, int64_t n, int chunk_size = 1024);
 
 // Sets every BatchNorm layer's running statistics to the population
 // statistics of the data (layer by layer, earlier layers in inference mode).
@@ -155,22 +154,22 @@ void RecomputeBatchNormStatistics(network::Network* head, const float* features,
 // progress_path, the state is checkpointed there after every unit of work
 // and, if that file exists with the same fingerprint (the settings that
 // change the result), the fit resumes from it.
-HeadFitResult FitHead(const FitOptions& options, const std::string& class_name,
-                      const ClassData& train, const ClassData* val,
-                      network::Network* head,
-                      const std::function<void(const IterationRecord&)>& on_record,
-                      const std::string& progress_path = "",
-                      const std::string& fingerprint = "");
+HeadFitResult FitHead(
+    const FitOptions& options, const std::string& class_name,
+    const ClassData& train, const ClassData* val, network::Network* head,
+    const std::function<void(const IterationRecord&)>& on_record,
+    const std::string& progress_path = "", const std::string& fingerprint = "");
 
 // Builds a head with the options' architecture for features of dimension d.
-std::unique_ptr<network::Network> MakeHead(const FitOptions& options, int64_t feature_dim,
-                                           uint64_t seed);
+std::unique_ptr<network::Network> MakeHead(const FitOptions& options,
+                                           int64_t feature_dim, uint64_t seed);
 
 // The whole `posereg fit`: every class of the training cache, with log CSV,
 // per-class checkpoints (resume skips finished classes) and validation.
 std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
                                        const features::FeatureCache& train,
-                                       const features::FeatureCache* val, HeadSet* heads);
+                                       const features::FeatureCache* val,
+                                       HeadSet* heads);
 
 // Heads file (HDF5): /heads/<class>/ holds each head's network;
 // attributes format = "posereg.heads", version, representation, feature_layer,

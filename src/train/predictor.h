@@ -28,8 +28,8 @@
 //
 // Flip test-time augmentation. The mirrored crop is the cache's flipped
 // sample (the same warp composed with x -> S - 1 - x, jitter.h), which is
-// cv::flip of the direct crop pixel for pixel (tested). Its prediction P' is in the mirror
-// image's frame; FlipRotation(P') maps it back and FuseWithMirror
+// cv::flip of the direct crop pixel for pixel (tested). Its prediction P' is in
+// the mirror image's frame; FlipRotation(P') maps it back and FuseWithMirror
 // (flip_tta.h) returns the geodesic midpoint of P and FlipRotation(P'). Both
 // crops go through the network as one batch of two.
 #ifndef POSEREG_SRC_TRAIN_PREDICTOR_H_

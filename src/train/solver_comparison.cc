@@ -43,8 +43,9 @@ std::vector<IterationRecord> ReadFitLog(const std::string& path) {
   if (!in) throw std::runtime_error("cannot read fit log " + path);
   std::string line;
   if (!std::getline(in, line) ||
-      line != "class,solver,stage,iteration,wall_seconds,train_cost,val_mederr_deg,"
-              "gradient_evaluations") {
+      line !=
+          "class,solver,stage,iteration,wall_seconds,train_cost,val_mederr_deg,"
+          "gradient_evaluations") {
     throw std::runtime_error(path + ": line 1: not a posereg fit log header");
   }
   std::vector<IterationRecord> records;
@@ -64,8 +65,8 @@ std::vector<IterationRecord> ReadFitLog(const std::string& path) {
     r.wall_seconds = ParseNumber(f[4], where + ": wall_seconds");
     r.train_cost = ParseNumber(f[5], where + ": train_cost");
     r.val_mederr_deg = ParseNumber(f[6], where + ": val_mederr_deg");
-    r.gradient_evaluations =
-        static_cast<int64_t>(ParseNumber(f[7], where + ": gradient_evaluations"));
+    r.gradient_evaluations = static_cast<int64_t>(
+        ParseNumber(f[7], where + ": gradient_evaluations"));
     records.push_back(r);
   }
   return records;
@@ -82,8 +83,9 @@ Curve MeanValidationCurve(const std::vector<IterationRecord>& records) {
   if (by_class.empty()) return curve;
   std::vector<double> times;
   for (auto& [name, rows] : by_class) {
-    std::stable_sort(rows.begin(), rows.end(),
-                     [](const auto& a, const auto& b) { return a.first < b.first; });
+    std::stable_sort(
+        rows.begin(), rows.end(),
+        [](const auto& a, const auto& b) { return a.first < b.first; });
     for (const auto& row : rows) times.push_back(row.first);
   }
   std::sort(times.begin(), times.end());
@@ -115,29 +117,38 @@ double TimeToReach(const Curve& curve, double target_deg) {
 void FillTimeToBest(std::vector<SolverSummary>* summaries) {
   double best = std::numeric_limits<double>::infinity();
   for (const SolverSummary& s : *summaries) {
-    if (s.status == "ok" && s.final_mederr_deg >= 0) best = std::min(best, s.final_mederr_deg);
+    if (s.status == "ok" && s.final_mederr_deg >= 0)
+      best = std::min(best, s.final_mederr_deg);
   }
   for (SolverSummary& s : *summaries) {
-    s.seconds_to_within_1deg =
-        s.status == "ok" && std::isfinite(best) ? TimeToReach(s.curve, best + 1.0) : -1;
+    s.seconds_to_within_1deg = s.status == "ok" && std::isfinite(best)
+                                   ? TimeToReach(s.curve, best + 1.0)
+                                   : -1;
   }
 }
 
 std::string ComparisonMarkdown(const std::vector<SolverSummary>& summaries) {
   std::ostringstream out;
-  out << "| solver | final MedErr (deg) | Acc@pi/6 | start MedErr (deg) | time to within 1 deg "
-         "of best (s, per head) | training time, all heads (s) | gradient evaluations | peak memory (MB) | status |\n";
+  out << "| solver | final MedErr (deg) | Acc@pi/6 | start MedErr (deg) | time "
+         "to within 1 deg "
+         "of best (s, per head) | training time, all heads (s) | gradient "
+         "evaluations | peak memory (MB) | status |\n";
   out << "|---|---:|---:|---:|---:|---:|---:|---:|---|\n";
   for (const SolverSummary& s : summaries) {
     const bool ran = s.status == "ok";
-    out << "| " << s.name << " | " << FormatOrDash(s.final_mederr_deg, "%.2f", ran) << " | "
+    out << "| " << s.name << " | "
+        << FormatOrDash(s.final_mederr_deg, "%.2f", ran) << " | "
         << FormatOrDash(s.final_acc_pi6, "%.3f", ran) << " | "
-        << FormatOrDash(s.start_mederr_deg, "%.2f", ran && s.start_mederr_deg >= 0) << " | "
-        << (ran && s.seconds_to_within_1deg >= 0 ? FormatOrDash(s.seconds_to_within_1deg, "%.2f", true)
-                                                 : std::string(ran ? "never" : "-"))
+        << FormatOrDash(s.start_mederr_deg, "%.2f",
+                        ran && s.start_mederr_deg >= 0)
+        << " | "
+        << (ran && s.seconds_to_within_1deg >= 0
+                ? FormatOrDash(s.seconds_to_within_1deg, "%.2f", true)
+                : std::string(ran ? "never" : "-"))
         << " | " << FormatOrDash(s.seconds, "%.2f", ran) << " | "
         << (ran ? std::to_string(s.gradient_evaluations) : "-") << " | "
-        << FormatOrDash(s.peak_memory_mb, "%.0f", ran) << " | " << s.status << " |\n";
+        << FormatOrDash(s.peak_memory_mb, "%.0f", ran) << " | " << s.status
+        << " |\n";
   }
   return out.str();
 }
@@ -145,13 +156,15 @@ std::string ComparisonMarkdown(const std::vector<SolverSummary>& summaries) {
 std::string ComparisonCsv(const std::vector<SolverSummary>& summaries) {
   std::ostringstream out;
   out << "solver,status,final_mederr_deg,final_acc_pi6,start_mederr_deg,"
-         "seconds_to_within_1deg_of_best,training_seconds,gradient_evaluations,peak_memory_mb\n";
+         "seconds_to_within_1deg_of_best,training_seconds,gradient_evaluations,"
+         "peak_memory_mb\n";
   for (const SolverSummary& s : summaries) {
     char buffer[512];
-    std::snprintf(buffer, sizeof(buffer), "%s,%s,%.6f,%.6f,%.6f,%.4f,%.4f,%lld,%.1f\n",
-                  s.name.c_str(), s.status.c_str(), s.final_mederr_deg, s.final_acc_pi6,
-                  s.start_mederr_deg, s.seconds_to_within_1deg, s.seconds,
-                  static_cast<long long>(s.gradient_evaluations), s.peak_memory_mb);
+    std::snprintf(
+        buffer, sizeof(buffer), "%s,%s,%.6f,%.6f,%.6f,%.4f,%.4f,%lld,%.1f\n",
+        s.name.c_str(), s.status.c_str(), s.final_mederr_deg, s.final_acc_pi6,
+        s.start_mederr_deg, s.seconds_to_within_1deg, s.seconds,
+        static_cast<long long>(s.gradient_evaluations), s.peak_memory_mb);
     out << buffer;
   }
   return out.str();

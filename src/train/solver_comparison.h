@@ -40,12 +40,12 @@ double TimeToReach(const Curve& curve, double target_deg);
 
 // One solver's row of the comparison table.
 struct SolverSummary {
-  std::string name;             // e.g. "ceres_lbfgs", "ceres_ncg"
-  std::string status = "ok";    // or why it did not run / failed
-  double final_mederr_deg = -1; // mean over classes of the saved heads
-  double final_acc_pi6 = -1;    // mean over classes
-  double start_mederr_deg = -1; // the curve's first value
-  double seconds = 0;           // summed per-head training time (last rows)
+  std::string name;              // e.g. "ceres_lbfgs", "ceres_ncg"
+  std::string status = "ok";     // or why it did not run / failed
+  double final_mederr_deg = -1;  // mean over classes of the saved heads
+  double final_acc_pi6 = -1;     // mean over classes
+  double start_mederr_deg = -1;  // the curve's first value
+  double seconds = 0;            // summed per-head training time (last rows)
   double seconds_to_within_1deg = -1;  // of the best final MedErr; -1 never
   int64_t gradient_evaluations = 0;    // summed over classes
   double peak_memory_mb = 0;           // the fit process's max RSS

@@ -15,9 +15,12 @@ std::string TemporaryPathFor(const std::string& path) {
   return path + ".tmp." + std::to_string(::getpid());
 }
 
-bool CommitTemporary(const std::string& tmp, const std::string& path, std::string* error) {
+bool CommitTemporary(const std::string& tmp, const std::string& path,
+                     std::string* error) {
   if (std::rename(tmp.c_str(), path.c_str()) != 0) {
-    if (error) *error = "cannot rename " + tmp + " to " + path + ": " + std::strerror(errno);
+    if (error)
+      *error =
+          "cannot rename " + tmp + " to " + path + ": " + std::strerror(errno);
     std::remove(tmp.c_str());
     return false;
   }

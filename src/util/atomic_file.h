@@ -13,7 +13,8 @@ namespace posereg::util {
 std::string TemporaryPathFor(const std::string& path);
 
 // Renames tmp to path; returns false and fills *error on failure.
-bool CommitTemporary(const std::string& tmp, const std::string& path, std::string* error);
+bool CommitTemporary(const std::string& tmp, const std::string& path,
+                     std::string* error);
 
 // Writes the whole string atomically.
 bool WriteFileAtomically(const std::string& path, const std::string& contents,

@@ -31,24 +31,36 @@ hid_t Float16Type() {
 
 hid_t FileTypeOf(HdfType type) {
   switch (type) {
-    case HdfType::kFloat32: return H5T_IEEE_F32LE;
-    case HdfType::kFloat64: return H5T_IEEE_F64LE;
-    case HdfType::kInt32: return H5T_STD_I32LE;
-    case HdfType::kInt64: return H5T_STD_I64LE;
-    case HdfType::kUInt8: return H5T_STD_U8LE;
-    case HdfType::kFloat16: return Float16Type();
+    case HdfType::kFloat32:
+      return H5T_IEEE_F32LE;
+    case HdfType::kFloat64:
+      return H5T_IEEE_F64LE;
+    case HdfType::kInt32:
+      return H5T_STD_I32LE;
+    case HdfType::kInt64:
+      return H5T_STD_I64LE;
+    case HdfType::kUInt8:
+      return H5T_STD_U8LE;
+    case HdfType::kFloat16:
+      return Float16Type();
   }
   return H5T_IEEE_F32LE;
 }
 
 hid_t MemoryTypeOf(HdfType type) {
   switch (type) {
-    case HdfType::kFloat32: return H5T_NATIVE_FLOAT;
-    case HdfType::kFloat64: return H5T_NATIVE_DOUBLE;
-    case HdfType::kInt32: return H5T_NATIVE_INT32;
-    case HdfType::kInt64: return H5T_NATIVE_INT64;
-    case HdfType::kUInt8: return H5T_NATIVE_UINT8;
-    case HdfType::kFloat16: return H5T_NATIVE_FLOAT;
+    case HdfType::kFloat32:
+      return H5T_NATIVE_FLOAT;
+    case HdfType::kFloat64:
+      return H5T_NATIVE_DOUBLE;
+    case HdfType::kInt32:
+      return H5T_NATIVE_INT32;
+    case HdfType::kInt64:
+      return H5T_NATIVE_INT64;
+    case HdfType::kUInt8:
+      return H5T_NATIVE_UINT8;
+    case HdfType::kFloat16:
+      return H5T_NATIVE_FLOAT;
   }
   return H5T_NATIVE_FLOAT;
 }
@@ -109,9 +121,13 @@ HdfFile::HdfFile(const std::string& path, Mode mode) : path_(path) {
     id = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
   } else {
     if (H5Fis_hdf5(path.c_str()) <= 0) {
-      throw HdfError(path + ": not an HDF5 file (missing, truncated or of another format)");
+      throw HdfError(
+          path +
+          ": not an HDF5 file (missing, truncated or of another format)");
     }
-    id = H5Fopen(path.c_str(), mode == Mode::kRead ? H5F_ACC_RDONLY : H5F_ACC_RDWR, H5P_DEFAULT);
+    id = H5Fopen(path.c_str(),
+                 mode == Mode::kRead ? H5F_ACC_RDONLY : H5F_ACC_RDWR,
+                 H5P_DEFAULT);
   }
   if (id < 0) throw HdfError(path + ": cannot open HDF5 file");
   file_ = HdfHandle(id, H5Fclose);
@@ -129,7 +145,8 @@ bool HdfFile::Exists(const std::string& name) const {
     pos = name.find('/', pos + 1);
     const std::string prefix = name.substr(0, pos);
     if (!prefix.empty() && prefix != "/") {
-      if (H5Lexists(file_.get(), prefix.c_str(), H5P_DEFAULT) <= 0) return false;
+      if (H5Lexists(file_.get(), prefix.c_str(), H5P_DEFAULT) <= 0)
+        return false;
     }
     if (pos == std::string::npos) return true;
   }
@@ -141,7 +158,8 @@ void HdfFile::CreateGroup(const std::string& name) {
   H5Pset_create_intermediate_group(plist.get(), 1);
   HdfHandle group_plist(H5Pcreate(H5P_GROUP_CREATE), H5Pclose);
   H5Pset_obj_track_times(group_plist.get(), 0);  // see UntimedDatasetPlist
-  hid_t g = H5Gcreate2(file_.get(), name.c_str(), plist.get(), group_plist.get(), H5P_DEFAULT);
+  hid_t g = H5Gcreate2(file_.get(), name.c_str(), plist.get(),
+                       group_plist.get(), H5P_DEFAULT);
   if (g < 0) Fail("cannot create group", name);
   H5Gclose(g);
 }
@@ -171,26 +189,32 @@ std::vector<int64_t> HdfFile::Shape(const std::string& name) const {
   return std::vector<int64_t>(dims.begin(), dims.end());
 }
 
-void HdfFile::WriteTyped(const std::string& name, const std::vector<int64_t>& shape,
-                         hid_t file_type, hid_t mem_type, const void* data) {
+void HdfFile::WriteTyped(const std::string& name,
+                         const std::vector<int64_t>& shape, hid_t file_type,
+                         hid_t mem_type, const void* data) {
   const size_t slash = name.find_last_of('/');
-  if (slash != std::string::npos && slash > 0) CreateGroup(name.substr(0, slash));
+  if (slash != std::string::npos && slash > 0)
+    CreateGroup(name.substr(0, slash));
   if (Exists(name) && H5Ldelete(file_.get(), name.c_str(), H5P_DEFAULT) < 0) {
     Fail("cannot replace dataset", name);
   }
   const auto dims = ToHsize(shape);
-  HdfHandle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr), H5Sclose);
+  HdfHandle space(
+      H5Screate_simple(static_cast<int>(dims.size()), dims.data(), nullptr),
+      H5Sclose);
   HdfHandle dataset_plist = UntimedDatasetPlist();
-  HdfHandle d(H5Dcreate2(file_.get(), name.c_str(), file_type, space.get(), H5P_DEFAULT,
-                         dataset_plist.get(), H5P_DEFAULT),
+  HdfHandle d(H5Dcreate2(file_.get(), name.c_str(), file_type, space.get(),
+                         H5P_DEFAULT, dataset_plist.get(), H5P_DEFAULT),
               H5Dclose);
   if (!d.valid()) Fail("cannot create dataset", name);
-  if (Product(shape) > 0 && H5Dwrite(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0) {
+  if (Product(shape) > 0 &&
+      H5Dwrite(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data) < 0) {
     Fail("cannot write dataset", name);
   }
 }
 
-void HdfFile::Write(const std::string& name, const std::vector<int64_t>& shape, const float* data) {
+void HdfFile::Write(const std::string& name, const std::vector<int64_t>& shape,
+                    const float* data) {
   WriteTyped(name, shape, H5T_IEEE_F32LE, H5T_NATIVE_FLOAT, data);
 }
 void HdfFile::Write(const std::string& name, const std::vector<int64_t>& shape,
@@ -206,12 +230,14 @@ void HdfFile::Write(const std::string& name, const std::vector<int64_t>& shape,
   WriteTyped(name, shape, H5T_STD_I64LE, H5T_NATIVE_INT64, data);
 }
 
-void HdfFile::WriteStrings(const std::string& name, const std::vector<std::string>& strings) {
+void HdfFile::WriteStrings(const std::string& name,
+                           const std::vector<std::string>& strings) {
   std::vector<const char*> ptrs;
   ptrs.reserve(strings.size());
   for (const auto& s : strings) ptrs.push_back(s.c_str());
   HdfHandle type = VariableStringType();
-  WriteTyped(name, {static_cast<int64_t>(strings.size())}, type.get(), type.get(), ptrs.data());
+  WriteTyped(name, {static_cast<int64_t>(strings.size())}, type.get(),
+             type.get(), ptrs.data());
 }
 
 template <typename T>
@@ -227,13 +253,16 @@ static std::vector<T> ReadAs(const HdfFile& file, const std::string& name,
   if (cls != H5T_FLOAT && cls != H5T_INTEGER) {
     throw HdfError(file.path() + ": " + name + ": not a numeric dataset");
   }
-  if (H5Dread(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()) < 0) {
-    throw HdfError(file.path() + ": " + name + ": cannot read dataset (corrupt or truncated)");
+  if (H5Dread(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()) <
+      0) {
+    throw HdfError(file.path() + ": " + name +
+                   ": cannot read dataset (corrupt or truncated)");
   }
   return values;
 }
 
-std::vector<float> HdfFile::ReadFloat(const std::string& name, std::vector<int64_t>* shape) const {
+std::vector<float> HdfFile::ReadFloat(const std::string& name,
+                                      std::vector<int64_t>* shape) const {
   return ReadAs<float>(*this, name, shape, H5T_NATIVE_FLOAT);
 }
 std::vector<double> HdfFile::ReadDouble(const std::string& name,
@@ -248,7 +277,8 @@ std::vector<int32_t> HdfFile::ReadInt32(const std::string& name,
 std::vector<std::string> HdfFile::ReadStrings(const std::string& name) const {
   HdfHandle d = OpenDataset(name);
   HdfHandle file_type(H5Dget_type(d.get()), H5Tclose);
-  if (H5Tget_class(file_type.get()) != H5T_STRING) Fail("not a string dataset", name);
+  if (H5Tget_class(file_type.get()) != H5T_STRING)
+    Fail("not a string dataset", name);
   const std::vector<int64_t> shape = Shape(name);
   const int64_t n = Product(shape);
   std::vector<std::string> out(n);
@@ -256,7 +286,8 @@ std::vector<std::string> HdfFile::ReadStrings(const std::string& name) const {
   if (H5Tis_variable_str(file_type.get()) > 0) {
     std::vector<char*> ptrs(n, nullptr);
     HdfHandle type = VariableStringType();
-    if (H5Dread(d.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, ptrs.data()) < 0) {
+    if (H5Dread(d.get(), type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT,
+                ptrs.data()) < 0) {
       Fail("cannot read strings", name);
     }
     for (int64_t i = 0; i < n; ++i) out[i] = ptrs[i] ? ptrs[i] : "";
@@ -265,7 +296,8 @@ std::vector<std::string> HdfFile::ReadStrings(const std::string& name) const {
   } else {
     const size_t width = H5Tget_size(file_type.get());
     std::vector<char> buffer(width * n);
-    if (H5Dread(d.get(), file_type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT, buffer.data()) < 0) {
+    if (H5Dread(d.get(), file_type.get(), H5S_ALL, H5S_ALL, H5P_DEFAULT,
+                buffer.data()) < 0) {
       Fail("cannot read strings", name);
     }
     for (int64_t i = 0; i < n; ++i) {
@@ -276,55 +308,66 @@ std::vector<std::string> HdfFile::ReadStrings(const std::string& name) const {
   return out;
 }
 
-void HdfFile::ReadRowsFloat(const std::string& name, int64_t row_begin, int64_t rows,
-                            float* out) const {
+void HdfFile::ReadRowsFloat(const std::string& name, int64_t row_begin,
+                            int64_t rows, float* out) const {
   HdfHandle d = OpenDataset(name);
   HdfHandle space(H5Dget_space(d.get()), H5Sclose);
   const std::vector<int64_t> shape = Shape(name);
-  if (shape.empty() || row_begin < 0 || rows < 0 || row_begin + rows > shape[0]) {
-    Fail("row range [" + std::to_string(row_begin) + ", " + std::to_string(row_begin + rows) +
-             ") outside the dataset's " + std::to_string(shape.empty() ? 0 : shape[0]) + " rows",
+  if (shape.empty() || row_begin < 0 || rows < 0 ||
+      row_begin + rows > shape[0]) {
+    Fail("row range [" + std::to_string(row_begin) + ", " +
+             std::to_string(row_begin + rows) + ") outside the dataset's " +
+             std::to_string(shape.empty() ? 0 : shape[0]) + " rows",
          name);
   }
   if (rows == 0) return;
   std::vector<hsize_t> start(shape.size(), 0), count = ToHsize(shape);
   start[0] = row_begin;
   count[0] = rows;
-  H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr);
-  HdfHandle mem(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose);
-  if (H5Dread(d.get(), H5T_NATIVE_FLOAT, mem.get(), space.get(), H5P_DEFAULT, out) < 0) {
+  H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start.data(), nullptr,
+                      count.data(), nullptr);
+  HdfHandle mem(
+      H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr),
+      H5Sclose);
+  if (H5Dread(d.get(), H5T_NATIVE_FLOAT, mem.get(), space.get(), H5P_DEFAULT,
+              out) < 0) {
     Fail("cannot read rows (corrupt or truncated)", name);
   }
 }
 
 void HdfFile::CreateExtendable(const std::string& name, HdfType type,
-                               const std::vector<int64_t>& row_shape, int64_t chunk_rows) {
-  std::vector<hsize_t> dims = {0}, max_dims = {H5S_UNLIMITED}, chunk = {hsize_t(chunk_rows)};
+                               const std::vector<int64_t>& row_shape,
+                               int64_t chunk_rows) {
+  std::vector<hsize_t> dims = {0}, max_dims = {H5S_UNLIMITED},
+                       chunk = {hsize_t(chunk_rows)};
   for (int64_t s : row_shape) {
     dims.push_back(s);
     max_dims.push_back(s);
     chunk.push_back(s);
   }
   const size_t slash = name.find_last_of('/');
-  if (slash != std::string::npos && slash > 0) CreateGroup(name.substr(0, slash));
-  HdfHandle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(), max_dims.data()),
+  if (slash != std::string::npos && slash > 0)
+    CreateGroup(name.substr(0, slash));
+  HdfHandle space(H5Screate_simple(static_cast<int>(dims.size()), dims.data(),
+                                   max_dims.data()),
                   H5Sclose);
   HdfHandle plist = UntimedDatasetPlist();
   H5Pset_chunk(plist.get(), static_cast<int>(chunk.size()), chunk.data());
-  HdfHandle d(H5Dcreate2(file_.get(), name.c_str(), FileTypeOf(type), space.get(), H5P_DEFAULT,
-                         plist.get(), H5P_DEFAULT),
+  HdfHandle d(H5Dcreate2(file_.get(), name.c_str(), FileTypeOf(type),
+                         space.get(), H5P_DEFAULT, plist.get(), H5P_DEFAULT),
               H5Dclose);
   if (!d.valid()) Fail("cannot create extendable dataset", name);
 }
 
-void HdfFile::CreateExtendableStrings(const std::string& name, int64_t chunk_rows) {
+void HdfFile::CreateExtendableStrings(const std::string& name,
+                                      int64_t chunk_rows) {
   hsize_t dims = 0, max_dims = H5S_UNLIMITED, chunk = chunk_rows;
   HdfHandle space(H5Screate_simple(1, &dims, &max_dims), H5Sclose);
   HdfHandle plist = UntimedDatasetPlist();
   H5Pset_chunk(plist.get(), 1, &chunk);
   HdfHandle type = VariableStringType();
-  HdfHandle d(H5Dcreate2(file_.get(), name.c_str(), type.get(), space.get(), H5P_DEFAULT,
-                         plist.get(), H5P_DEFAULT),
+  HdfHandle d(H5Dcreate2(file_.get(), name.c_str(), type.get(), space.get(),
+                         H5P_DEFAULT, plist.get(), H5P_DEFAULT),
               H5Dclose);
   if (!d.valid()) Fail("cannot create extendable string dataset", name);
 }
@@ -334,11 +377,12 @@ void HdfFile::ResizeRows(const std::string& name, int64_t rows) {
   std::vector<int64_t> shape = Shape(name);
   shape[0] = rows;
   const auto dims = ToHsize(shape);
-  if (H5Dset_extent(d.get(), dims.data()) < 0) Fail("cannot resize dataset", name);
+  if (H5Dset_extent(d.get(), dims.data()) < 0)
+    Fail("cannot resize dataset", name);
 }
 
-static void AppendTyped(HdfFile& file, const std::string& name, int64_t rows, const void* data,
-                        hid_t mem_type) {
+static void AppendTyped(HdfFile& file, const std::string& name, int64_t rows,
+                        const void* data, hid_t mem_type) {
   if (rows == 0) return;
   std::vector<int64_t> shape = file.Shape(name);
   const int64_t old_rows = shape[0];
@@ -348,23 +392,29 @@ static void AppendTyped(HdfFile& file, const std::string& name, int64_t rows, co
   std::vector<hsize_t> start(shape.size(), 0), count = ToHsize(shape);
   start[0] = old_rows;
   count[0] = rows;
-  H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start.data(), nullptr, count.data(), nullptr);
-  HdfHandle mem(H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr), H5Sclose);
-  if (H5Dwrite(d.get(), mem_type, mem.get(), space.get(), H5P_DEFAULT, data) < 0) {
+  H5Sselect_hyperslab(space.get(), H5S_SELECT_SET, start.data(), nullptr,
+                      count.data(), nullptr);
+  HdfHandle mem(
+      H5Screate_simple(static_cast<int>(count.size()), count.data(), nullptr),
+      H5Sclose);
+  if (H5Dwrite(d.get(), mem_type, mem.get(), space.get(), H5P_DEFAULT, data) <
+      0) {
     throw HdfError(file.path() + ": " + name + ": cannot append rows");
   }
 }
 
-void HdfFile::AppendRows(const std::string& name, int64_t rows, const void* data,
-                         HdfType memory_type) {
+void HdfFile::AppendRows(const std::string& name, int64_t rows,
+                         const void* data, HdfType memory_type) {
   AppendTyped(*this, name, rows, data, MemoryTypeOf(memory_type));
 }
 
-void HdfFile::AppendStrings(const std::string& name, const std::vector<std::string>& strings) {
+void HdfFile::AppendStrings(const std::string& name,
+                            const std::vector<std::string>& strings) {
   std::vector<const char*> ptrs;
   for (const auto& s : strings) ptrs.push_back(s.c_str());
   HdfHandle type = VariableStringType();
-  AppendTyped(*this, name, static_cast<int64_t>(strings.size()), ptrs.data(), type.get());
+  AppendTyped(*this, name, static_cast<int64_t>(strings.size()), ptrs.data(),
+              type.get());
 }
 
 void HdfFile::SetAttribute(const std::string& object, const std::string& key,
@@ -373,52 +423,61 @@ void HdfFile::SetAttribute(const std::string& object, const std::string& key,
   if (H5Aexists(o.get(), key.c_str()) > 0) H5Adelete(o.get(), key.c_str());
   HdfHandle type = VariableStringType();
   HdfHandle space(H5Screate(H5S_SCALAR), H5Sclose);
-  HdfHandle a(H5Acreate2(o.get(), key.c_str(), type.get(), space.get(), H5P_DEFAULT, H5P_DEFAULT),
+  HdfHandle a(H5Acreate2(o.get(), key.c_str(), type.get(), space.get(),
+                         H5P_DEFAULT, H5P_DEFAULT),
               H5Aclose);
   const char* ptr = value.c_str();
-  if (!a.valid() || H5Awrite(a.get(), type.get(), &ptr) < 0) Fail("cannot write attribute", key);
+  if (!a.valid() || H5Awrite(a.get(), type.get(), &ptr) < 0)
+    Fail("cannot write attribute", key);
 }
 
-void HdfFile::SetAttribute(const std::string& object, const std::string& key, int64_t value) {
+void HdfFile::SetAttribute(const std::string& object, const std::string& key,
+                           int64_t value) {
   HdfHandle o = OpenObject(object);
   if (H5Aexists(o.get(), key.c_str()) > 0) H5Adelete(o.get(), key.c_str());
   HdfHandle space(H5Screate(H5S_SCALAR), H5Sclose);
-  HdfHandle a(H5Acreate2(o.get(), key.c_str(), H5T_STD_I64LE, space.get(), H5P_DEFAULT,
-                         H5P_DEFAULT),
+  HdfHandle a(H5Acreate2(o.get(), key.c_str(), H5T_STD_I64LE, space.get(),
+                         H5P_DEFAULT, H5P_DEFAULT),
               H5Aclose);
   if (!a.valid() || H5Awrite(a.get(), H5T_NATIVE_INT64, &value) < 0) {
     Fail("cannot write attribute", key);
   }
 }
 
-void HdfFile::SetAttribute(const std::string& object, const std::string& key, double value) {
+void HdfFile::SetAttribute(const std::string& object, const std::string& key,
+                           double value) {
   HdfHandle o = OpenObject(object);
   if (H5Aexists(o.get(), key.c_str()) > 0) H5Adelete(o.get(), key.c_str());
   HdfHandle space(H5Screate(H5S_SCALAR), H5Sclose);
-  HdfHandle a(H5Acreate2(o.get(), key.c_str(), H5T_IEEE_F64LE, space.get(), H5P_DEFAULT,
-                         H5P_DEFAULT),
+  HdfHandle a(H5Acreate2(o.get(), key.c_str(), H5T_IEEE_F64LE, space.get(),
+                         H5P_DEFAULT, H5P_DEFAULT),
               H5Aclose);
   if (!a.valid() || H5Awrite(a.get(), H5T_NATIVE_DOUBLE, &value) < 0) {
     Fail("cannot write attribute", key);
   }
 }
 
-bool HdfFile::HasAttribute(const std::string& object, const std::string& key) const {
+bool HdfFile::HasAttribute(const std::string& object,
+                           const std::string& key) const {
   if (!Exists(object.empty() ? "/" : object)) return false;
   HdfHandle o = OpenObject(object);
   return H5Aexists(o.get(), key.c_str()) > 0;
 }
 
-std::string HdfFile::GetStringAttribute(const std::string& object, const std::string& key) const {
+std::string HdfFile::GetStringAttribute(const std::string& object,
+                                        const std::string& key) const {
   HdfHandle o = OpenObject(object);
-  if (H5Aexists(o.get(), key.c_str()) <= 0) Fail("missing attribute '" + key + "'", object);
+  if (H5Aexists(o.get(), key.c_str()) <= 0)
+    Fail("missing attribute '" + key + "'", object);
   HdfHandle a(H5Aopen(o.get(), key.c_str(), H5P_DEFAULT), H5Aclose);
   HdfHandle type(H5Aget_type(a.get()), H5Tclose);
-  if (H5Tget_class(type.get()) != H5T_STRING) Fail("attribute '" + key + "' is not a string", object);
+  if (H5Tget_class(type.get()) != H5T_STRING)
+    Fail("attribute '" + key + "' is not a string", object);
   if (H5Tis_variable_str(type.get()) > 0) {
     char* ptr = nullptr;
     HdfHandle mem = VariableStringType();
-    if (H5Aread(a.get(), mem.get(), &ptr) < 0) Fail("cannot read attribute '" + key + "'", object);
+    if (H5Aread(a.get(), mem.get(), &ptr) < 0)
+      Fail("cannot read attribute '" + key + "'", object);
     std::string value = ptr ? ptr : "";
     H5free_memory(ptr);
     return value;
@@ -431,9 +490,11 @@ std::string HdfFile::GetStringAttribute(const std::string& object, const std::st
   return std::string(buffer.data(), strnlen(buffer.data(), width));
 }
 
-int64_t HdfFile::GetIntAttribute(const std::string& object, const std::string& key) const {
+int64_t HdfFile::GetIntAttribute(const std::string& object,
+                                 const std::string& key) const {
   HdfHandle o = OpenObject(object);
-  if (H5Aexists(o.get(), key.c_str()) <= 0) Fail("missing attribute '" + key + "'", object);
+  if (H5Aexists(o.get(), key.c_str()) <= 0)
+    Fail("missing attribute '" + key + "'", object);
   HdfHandle a(H5Aopen(o.get(), key.c_str(), H5P_DEFAULT), H5Aclose);
   int64_t value = 0;
   if (H5Aread(a.get(), H5T_NATIVE_INT64, &value) < 0) {
@@ -442,9 +503,11 @@ int64_t HdfFile::GetIntAttribute(const std::string& object, const std::string& k
   return value;
 }
 
-double HdfFile::GetDoubleAttribute(const std::string& object, const std::string& key) const {
+double HdfFile::GetDoubleAttribute(const std::string& object,
+                                   const std::string& key) const {
   HdfHandle o = OpenObject(object);
-  if (H5Aexists(o.get(), key.c_str()) <= 0) Fail("missing attribute '" + key + "'", object);
+  if (H5Aexists(o.get(), key.c_str()) <= 0)
+    Fail("missing attribute '" + key + "'", object);
   HdfHandle a(H5Aopen(o.get(), key.c_str(), H5P_DEFAULT), H5Aclose);
   double value = 0;
   if (H5Aread(a.get(), H5T_NATIVE_DOUBLE, &value) < 0) {

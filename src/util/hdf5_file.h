@@ -49,58 +49,77 @@ class HdfFile {
   hid_t id() const { return file_.get(); }
 
   bool Exists(const std::string& name) const;  // dataset or group, "/a/b"
-  void CreateGroup(const std::string& name);     // with parents
+  void CreateGroup(const std::string& name);   // with parents
 
   // Shape of a dataset; throws if it does not exist.
   std::vector<int64_t> Shape(const std::string& name) const;
 
   // Whole-dataset writes of contiguous row-major data.
-  void Write(const std::string& name, const std::vector<int64_t>& shape, const float* data);
-  void Write(const std::string& name, const std::vector<int64_t>& shape, const double* data);
-  void Write(const std::string& name, const std::vector<int64_t>& shape, const int32_t* data);
-  void Write(const std::string& name, const std::vector<int64_t>& shape, const int64_t* data);
-  void WriteStrings(const std::string& name, const std::vector<std::string>& strings);
+  void Write(const std::string& name, const std::vector<int64_t>& shape,
+             const float* data);
+  void Write(const std::string& name, const std::vector<int64_t>& shape,
+             const double* data);
+  void Write(const std::string& name, const std::vector<int64_t>& shape,
+             const int32_t* data);
+  void Write(const std::string& name, const std::vector<int64_t>& shape,
+             const int64_t* data);
+  void WriteStrings(const std::string& name,
+                    const std::vector<std::string>& strings);
 
   // Whole-dataset reads; the stored type is converted to the requested one.
   // *shape receives the dataset's shape.
-  std::vector<float> ReadFloat(const std::string& name, std::vector<int64_t>* shape) const;
-  std::vector<double> ReadDouble(const std::string& name, std::vector<int64_t>* shape) const;
-  std::vector<int32_t> ReadInt32(const std::string& name, std::vector<int64_t>* shape) const;
+  std::vector<float> ReadFloat(const std::string& name,
+                               std::vector<int64_t>* shape) const;
+  std::vector<double> ReadDouble(const std::string& name,
+                                 std::vector<int64_t>* shape) const;
+  std::vector<int32_t> ReadInt32(const std::string& name,
+                                 std::vector<int64_t>* shape) const;
   std::vector<std::string> ReadStrings(const std::string& name) const;
 
   // Rows [row_begin, row_begin + rows) of a dataset of rank >= 1, into out
   // (rows * prod(shape[1:]) values), converted to float.
-  void ReadRowsFloat(const std::string& name, int64_t row_begin, int64_t rows, float* out) const;
+  void ReadRowsFloat(const std::string& name, int64_t row_begin, int64_t rows,
+                     float* out) const;
 
   // Datasets that grow along the first dimension, written in chunks, so
   // memory stays bounded whatever the final size.
   void CreateExtendable(const std::string& name, HdfType type,
-                        const std::vector<int64_t>& row_shape, int64_t chunk_rows);
+                        const std::vector<int64_t>& row_shape,
+                        int64_t chunk_rows);
   void CreateExtendableStrings(const std::string& name, int64_t chunk_rows);
   // Appends rows (row-major); `data` holds rows * prod(row_shape) values of
   // the dataset's C type for float/double/int32 (float for kFloat16).
-  void AppendRows(const std::string& name, int64_t rows, const void* data, HdfType memory_type);
-  void AppendStrings(const std::string& name, const std::vector<std::string>& strings);
+  void AppendRows(const std::string& name, int64_t rows, const void* data,
+                  HdfType memory_type);
+  void AppendStrings(const std::string& name,
+                     const std::vector<std::string>& strings);
   // Shrinks or grows the first dimension (used when resuming).
   void ResizeRows(const std::string& name, int64_t rows);
 
   // Attributes on the root ("/") or on a named object.
-  void SetAttribute(const std::string& object, const std::string& key, const std::string& value);
-  void SetAttribute(const std::string& object, const std::string& key, int64_t value);
-  void SetAttribute(const std::string& object, const std::string& key, double value);
+  void SetAttribute(const std::string& object, const std::string& key,
+                    const std::string& value);
+  void SetAttribute(const std::string& object, const std::string& key,
+                    int64_t value);
+  void SetAttribute(const std::string& object, const std::string& key,
+                    double value);
   bool HasAttribute(const std::string& object, const std::string& key) const;
-  std::string GetStringAttribute(const std::string& object, const std::string& key) const;
-  int64_t GetIntAttribute(const std::string& object, const std::string& key) const;
-  double GetDoubleAttribute(const std::string& object, const std::string& key) const;
+  std::string GetStringAttribute(const std::string& object,
+                                 const std::string& key) const;
+  int64_t GetIntAttribute(const std::string& object,
+                          const std::string& key) const;
+  double GetDoubleAttribute(const std::string& object,
+                            const std::string& key) const;
 
   void Flush();
 
  private:
-  [[noreturn]] void Fail(const std::string& what, const std::string& name) const;
+  [[noreturn]] void Fail(const std::string& what,
+                         const std::string& name) const;
   HdfHandle OpenDataset(const std::string& name) const;
   HdfHandle OpenObject(const std::string& name) const;
-  void WriteTyped(const std::string& name, const std::vector<int64_t>& shape, hid_t file_type,
-                  hid_t mem_type, const void* data);
+  void WriteTyped(const std::string& name, const std::vector<int64_t>& shape,
+                  hid_t file_type, hid_t mem_type, const void* data);
 
   std::string path_;
   HdfHandle file_;

@@ -12,7 +12,8 @@ std::string FormatSeconds(double s) {
   if (s < 120) {
     std::snprintf(buf, sizeof(buf), "%.1fs", s);
   } else if (s < 7200) {
-    std::snprintf(buf, sizeof(buf), "%dm%02ds", static_cast<int>(s) / 60, static_cast<int>(s) % 60);
+    std::snprintf(buf, sizeof(buf), "%dm%02ds", static_cast<int>(s) / 60,
+                  static_cast<int>(s) % 60);
   } else {
     std::snprintf(buf, sizeof(buf), "%dh%02dm", static_cast<int>(s) / 3600,
                   (static_cast<int>(s) / 60) % 60);
@@ -34,7 +35,9 @@ Progress::Progress(std::string label, int64_t total, int64_t already_done,
 void Progress::SetEnabled(bool enabled) { g_enabled = enabled; }
 
 double Progress::ElapsedSeconds() const {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() -
+                                       start_)
+      .count();
 }
 
 double Progress::Rate() const {
@@ -46,7 +49,8 @@ void Progress::Add(int64_t n) {
   std::lock_guard<std::mutex> lock(mutex_);
   done_ += n;
   const auto now = std::chrono::steady_clock::now();
-  if (std::chrono::duration<double>(now - last_print_).count() >= min_interval_) {
+  if (std::chrono::duration<double>(now - last_print_).count() >=
+      min_interval_) {
     last_print_ = now;
     Print(false);
   }
@@ -66,11 +70,12 @@ void Progress::Print(bool final_line) {
   std::string line = label_ + ": " + std::to_string(done_);
   char buf[160];
   if (total_ > 0) {
-    std::snprintf(buf, sizeof(buf), "/%lld (%.1f%%)", static_cast<long long>(total_),
-                  100.0 * done_ / total_);
+    std::snprintf(buf, sizeof(buf), "/%lld (%.1f%%)",
+                  static_cast<long long>(total_), 100.0 * done_ / total_);
     line += buf;
   }
-  std::snprintf(buf, sizeof(buf), "  %.1f/s  elapsed %s", rate, FormatSeconds(elapsed).c_str());
+  std::snprintf(buf, sizeof(buf), "  %.1f/s  elapsed %s", rate,
+                FormatSeconds(elapsed).c_str());
   line += buf;
   if (!final_line && total_ > 0 && rate > 0) {
     line += "  eta " + FormatSeconds((total_ - done_) / rate);

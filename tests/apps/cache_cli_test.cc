@@ -346,8 +346,8 @@ TEST_F(CacheCliTest, CtrlCKeepsAResumablePartialFile) {
 TEST_F(CacheCliTest, RunsWithPassiveOpenMpWaitUnlessTheUserSetsOne) {
   const std::string binary = "timeout 300 '" + std::string(POSEREG_BIN) + "' ";
   const std::string passive = dir_ + "/passive.h5";
-  Result r = RunShell("env -u OMP_WAIT_POLICY " + binary + "cache " +
-                          Common() + " --augment=flip --out=" + passive,
+  Result r = RunShell("env -u OMP_WAIT_POLICY " + binary + "cache " + Common() +
+                          " --augment=flip --out=" + passive,
                       dir_);
   ASSERT_EQ(r.exit_code, 0) << r.err;
   EXPECT_EQ(ReportOf(r)["omp_wait_policy"], "passive");

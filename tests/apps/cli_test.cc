@@ -235,7 +235,8 @@ TEST(CliTest, CommandsRejectFlagsOfOtherCommands) {
       // "--<command>_<name> ... --<name> is accepted too").
       if (other == owner ||
           other_help.find("--" + flag + " (") != std::string::npos ||
-          other_help.find("--" + other + "_" + flag + " (") != std::string::npos) {
+          other_help.find("--" + other + "_" + flag + " (") !=
+              std::string::npos) {
         continue;
       }
       SCOPED_TRACE(other + " given --" + flag + " of " + owner);

@@ -1,6 +1,8 @@
 // `posereg compare` end to end on a small synthetic cache: every solver
 // variant runs, the CSVs, the table and the PNG are written, every curve
 // ends below its start, and the same seed gives the same curves.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -8,12 +10,9 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <opencv2/imgcodecs.hpp>
 #include <sstream>
 #include <string>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
-#include <opencv2/imgcodecs.hpp>
 
 #include "src/features/synthetic_cache.h"
 #include "src/train/solver_comparison.h"
@@ -29,8 +28,8 @@ int RunCommand(const std::string& args, std::string* output) {
   return test_util::RunPosereg(args, output, 600);
 }
 
-const char* const kVariants[] = {"ceres_lbfgs", "ceres_lm", "adam", "sgd", "ceres_ncg",
-                                 "ceres_bfgs"};
+const char* const kVariants[] = {"ceres_lbfgs", "ceres_lm",  "adam",
+                                 "sgd",         "ceres_ncg", "ceres_bfgs"};
 
 class CompareCliTest : public ::testing::Test {
  protected:
@@ -44,16 +43,19 @@ class CompareCliTest : public ::testing::Test {
     o.hidden_dim = 12;
     o.samples_per_class = 200;
     o.sample_seed = 21;
-    features::WriteFeatureCache(dir_ + "/train.h5", features::MakeSyntheticCache(o));
+    features::WriteFeatureCache(dir_ + "/train.h5",
+                                features::MakeSyntheticCache(o));
     o.samples_per_class = 60;
     o.sample_seed = 22;
-    features::WriteFeatureCache(dir_ + "/val.h5", features::MakeSyntheticCache(o));
+    features::WriteFeatureCache(dir_ + "/val.h5",
+                                features::MakeSyntheticCache(o));
   }
   static std::string Args(const std::string& out) {
     return "compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
            "/val.h5 --hidden=16,8 --seed=3 --out=" + out +
            " --fit_args=\"--stage1_epochs=3 --stage2_epochs=6 --batch_size=32 "
-           "--learning_rate=3e-3 --stage1_iterations=20 --stage2_iterations=60 --lm_rounds=1 "
+           "--learning_rate=3e-3 --stage1_iterations=20 --stage2_iterations=60 "
+           "--lm_rounds=1 "
            "--lm_lbfgs_iterations=30 --lbfgs_segment=30\"";
   }
   static std::string dir_;
@@ -65,7 +67,8 @@ TEST_F(CompareCliTest, RunsEverySolverWritesOutputsAndIsDeterministic) {
   const std::string first = dir_ + "/first", second = dir_ + "/second";
   ASSERT_EQ(RunCommand(Args(first), &out), 0) << out;
   EXPECT_THAT(out, HasSubstr("| solver | final MedErr"));
-  for (const char* file : {"comparison.md", "comparison.csv", "iterations.csv", "curves.png"}) {
+  for (const char* file :
+       {"comparison.md", "comparison.csv", "iterations.csv", "curves.png"}) {
     EXPECT_TRUE(util::FileExists(first + "/" + file)) << file;
   }
   const cv::Mat png = cv::imread(first + "/curves.png");
@@ -102,36 +105,47 @@ TEST_F(CompareCliTest, RunsEverySolverWritesOutputsAndIsDeterministic) {
     for (size_t i = 0; i < a.size(); ++i) {
       ASSERT_EQ(a[i].class_name, b[i].class_name);
       ASSERT_EQ(a[i].iteration, b[i].iteration) << v;
-      worst = std::max(worst, std::abs(a[i].val_mederr_deg - b[i].val_mederr_deg));
+      worst =
+          std::max(worst, std::abs(a[i].val_mederr_deg - b[i].val_mederr_deg));
       worst = std::max(worst, std::abs(a[i].train_cost - b[i].train_cost) /
                                   std::max(1e-12, std::abs(a[i].train_cost)));
     }
   }
-  std::printf("largest difference between two runs with the same seed: %.3g\n", worst);
+  std::printf("largest difference between two runs with the same seed: %.3g\n",
+              worst);
   RecordProperty("max_run_to_run_difference", std::to_string(worst));
   EXPECT_LE(worst, 1e-6);
 }
 
 TEST_F(CompareCliTest, BadFlagsAreOneClearError) {
   std::string out;
-  EXPECT_EQ(RunCommand("compare --cache=" + dir_ + "/train.h5 --out=" + dir_ + "/x", &out), 1);
+  EXPECT_EQ(
+      RunCommand("compare --cache=" + dir_ + "/train.h5 --out=" + dir_ + "/x",
+                 &out),
+      1);
   EXPECT_THAT(out, HasSubstr("--val_cache is required"));
-  EXPECT_EQ(RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
-                           "/val.h5 --solvers=adam,newton --out=" + dir_ + "/x",
-                       &out),
-            1);
+  EXPECT_EQ(
+      RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
+                     "/val.h5 --solvers=adam,newton --out=" + dir_ + "/x",
+                 &out),
+      1);
   EXPECT_THAT(out, HasSubstr("unknown variant 'newton'"));
-  EXPECT_EQ(RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
-                           "/val.h5 --fit_args=--solver=adam --out=" + dir_ + "/x",
-                       &out),
-            1);
+  EXPECT_EQ(
+      RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
+                     "/val.h5 --fit_args=--solver=adam --out=" + dir_ + "/x",
+                 &out),
+      1);
   EXPECT_THAT(out, HasSubstr("may not set --solver="));
-  // Dense BFGS is skipped on a head above the limit, and the run still succeeds.
-  EXPECT_EQ(RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
-                           "/val.h5 --solvers=ceres_bfgs,ceres_lbfgs --max_bfgs_parameters=100 "
-                           "--hidden=8 --fit_args=--stage2_iterations=5 --out=" + dir_ + "/skip",
-                       &out),
-            0)
+  // Dense BFGS is skipped on a head above the limit, and the run still
+  // succeeds.
+  EXPECT_EQ(
+      RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
+                     "/val.h5 --solvers=ceres_bfgs,ceres_lbfgs "
+                     "--max_bfgs_parameters=100 "
+                     "--hidden=8 --fit_args=--stage2_iterations=5 --out=" +
+                     dir_ + "/skip",
+                 &out),
+      0)
       << out;
   EXPECT_THAT(out, HasSubstr("ceres_bfgs: skipped: the head has"));
 }

@@ -1,8 +1,8 @@
 #include "cost_functions/head_objective.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "src/so3/rotation.h"
 
@@ -27,8 +27,9 @@ Fixture<T> MakeFixture(RotationParam param, uint64_t seed) {
   network::PoseHeadOptions o;
   o.input_dim = 6;
   o.hidden = {5, 4};
-  o.output = param == RotationParam::kAxisAngle ? network::PoseOutput::kAxisAngle
-                                                 : network::PoseOutput::kQuaternion;
+  o.output = param == RotationParam::kAxisAngle
+                 ? network::PoseOutput::kAxisAngle
+                 : network::PoseOutput::kQuaternion;
   o.seed = seed;
   Fixture<T> f;
   f.head = std::make_unique<network::NetworkT<T>>(network::PoseHeadSpec(o));
@@ -37,7 +38,8 @@ Fixture<T> MakeFixture(RotationParam param, uint64_t seed) {
   const int samples = 12;
   f.features.resize(samples * 6);
   for (float& x : f.features) x = n(rng);
-  for (int i = 0; i < samples; ++i) f.data.targets.emplace_back(RandomRotation(&rng));
+  for (int i = 0; i < samples; ++i)
+    f.data.targets.emplace_back(RandomRotation(&rng));
   f.data.features = f.features.data();
   f.data.num_samples = samples;
   f.data.feature_dim = 6;
@@ -67,7 +69,8 @@ std::vector<HeadLoss> AllLossKinds() {
 // one-sided differences disagree, so such parameters are counted (there
 // should be almost none at this step) instead of compared.
 TEST(HeadObjectiveTest, GradientMatchesCentralDifferencesInDoublePrecision) {
-  for (RotationParam param : {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param :
+       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
     for (const HeadLoss& loss : AllLossKinds()) {
       Fixture<double> f = MakeFixture<double>(param, 3);
       HeadObjectiveT<double> objective(f.head.get(), param, &f.data, 5);
@@ -99,13 +102,14 @@ TEST(HeadObjectiveTest, GradientMatchesCentralDifferencesInDoublePrecision) {
         const double error =
             std::abs(numeric - gradient[k]) / std::max(1.0, std::abs(numeric));
         worst = std::max(worst, error);
-        EXPECT_LT(error, 1e-6) << loss.ToString() << " parameter " << k
-                               << ": analytic " << gradient[k] << ", numeric "
-                               << numeric;
+        EXPECT_LT(error, 1e-6)
+            << loss.ToString() << " parameter " << k << ": analytic "
+            << gradient[k] << ", numeric " << numeric;
       }
       EXPECT_LE(kinks, 1) << loss.ToString();
-      RecordProperty(loss.ToString() + (param == RotationParam::kAxisAngle ? "_aa" : "_q"),
-                     std::to_string(worst));
+      RecordProperty(
+          loss.ToString() + (param == RotationParam::kAxisAngle ? "_aa" : "_q"),
+          std::to_string(worst));
     }
   }
 }
@@ -115,7 +119,8 @@ TEST(HeadObjectiveTest, GradientMatchesCentralDifferencesInDoublePrecision) {
 // path, so this guards the float instantiation (views of the cached rows)
 // against diverging from the checked double one.
 TEST(HeadObjectiveTest, FloatObjectiveAgreesWithDoubleObjective) {
-  for (RotationParam param : {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param :
+       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
     for (const HeadLoss& loss : AllLossKinds()) {
       Fixture<float> f32 = MakeFixture<float>(param, 5);
       Fixture<double> f64 = MakeFixture<double>(param, 5);
@@ -123,7 +128,8 @@ TEST(HeadObjectiveTest, FloatObjectiveAgreesWithDoubleObjective) {
       HeadObjectiveT<double> objective64(f64.head.get(), param, &f64.data, 5);
       ASSERT_EQ(objective32.num_parameters(), objective64.num_parameters());
       for (int64_t k = 0; k < objective32.num_parameters(); ++k) {
-        f64.head->flat_parameters().data()[k] = f32.head->flat_parameters().data()[k];
+        f64.head->flat_parameters().data()[k] =
+            f32.head->flat_parameters().data()[k];
       }
       std::vector<float> g32;
       std::vector<double> g64;
@@ -148,7 +154,8 @@ TEST(HeadObjectiveTest, FloatObjectiveAgreesWithDoubleObjective) {
 TEST(HeadObjectiveTest, OutputLayerCostJacobianMatchesCentralDifferences) {
   std::mt19937 rng(7);
   std::normal_distribution<double> n(0, 1);
-  for (RotationParam param : {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param :
+       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
     for (int trial = 0; trial < 5; ++trial) {
       const int outputs = NumOutputs(param);
       const int hidden_dim = 6;
@@ -164,7 +171,8 @@ TEST(HeadObjectiveTest, OutputLayerCostJacobianMatchesCentralDifferences) {
       double* jacobians[2] = {jacobian_w.data(), jacobian_b.data()};
       double residual[3];
       ASSERT_TRUE(cost.Evaluate(blocks, residual, jacobians));
-      auto check_block = [&](std::vector<double>* block, const std::vector<double>& analytic) {
+      auto check_block = [&](std::vector<double>* block,
+                             const std::vector<double>& analytic) {
         const int size = static_cast<int>(block->size());
         for (int k = 0; k < size; ++k) {
           const double saved = (*block)[k];
@@ -175,7 +183,8 @@ TEST(HeadObjectiveTest, OutputLayerCostJacobianMatchesCentralDifferences) {
           cost.Evaluate(blocks, minus, nullptr);
           (*block)[k] = saved;
           for (int i = 0; i < 3; ++i) {
-            EXPECT_NEAR(analytic[i * size + k], (plus[i] - minus[i]) / 2e-6, 1e-7)
+            EXPECT_NEAR(analytic[i * size + k], (plus[i] - minus[i]) / 2e-6,
+                        1e-7)
                 << "residual " << i << " parameter " << k;
           }
         }
@@ -197,8 +206,9 @@ TEST(HeadObjectiveTest, LossParsingAndRobustFunctions) {
   EXPECT_FALSE(HeadLoss::Parse("log:cauchy:-1", &loss, &error));
   // rho' matches a central difference of rho for every robust function, and
   // the Ceres LossFunction gives the same rho and rho'.
-  for (auto robust : {HeadLoss::Robust::kNone, HeadLoss::Robust::kAngle, HeadLoss::Robust::kHuber,
-                      HeadLoss::Robust::kCauchy, HeadLoss::Robust::kSoftLOne}) {
+  for (auto robust : {HeadLoss::Robust::kNone, HeadLoss::Robust::kAngle,
+                      HeadLoss::Robust::kHuber, HeadLoss::Robust::kCauchy,
+                      HeadLoss::Robust::kSoftLOne}) {
     std::unique_ptr<ceres::LossFunction> ceres_loss(MakeCeresLoss(robust, 0.3));
     for (double s : {0.01, 0.05, 0.5, 2.0}) {
       double rho, drho, rp, rm, unused;

@@ -1,12 +1,11 @@
 #include "src/features/feature_cache.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
 #include <stdexcept>
-
-#include <gtest/gtest.h>
 
 #include "src/features/synthetic_cache.h"
 #include "src/so3/distance.h"
@@ -17,7 +16,8 @@ namespace posereg::features {
 namespace {
 
 std::string TempPath(const std::string& name) {
-  return ::testing::TempDir() + "/" + name + "." + std::to_string(::getpid()) + ".h5";
+  return ::testing::TempDir() + "/" + name + "." + std::to_string(::getpid()) +
+         ".h5";
 }
 
 FeatureCache SmallCache() {
@@ -114,24 +114,27 @@ TEST(FeatureCacheTest, ResumeKeepsCommittedRowsAndGivesTheSameFile) {
   const std::string path = TempPath("resume");
   std::vector<CacheSample> samples(cache.num_samples);
   for (int64_t i = 0; i < cache.num_samples; ++i) {
-    samples[i] = {cache.rotations[i], cache.viewpoints[i], cache.class_ids[i], cache.sample_ids[i],
-                  cache.source_index[i]};
+    samples[i] = {cache.rotations[i], cache.viewpoints[i], cache.class_ids[i],
+                  cache.sample_ids[i], cache.source_index[i]};
   }
   const int64_t d = cache.metadata.feature_dim;
   {
     auto writer = FeatureCacheWriter::Create(path, cache.metadata, 4);
-    writer->Append({samples.begin(), samples.begin() + 10}, cache.features.data());
+    writer->Append({samples.begin(), samples.begin() + 10},
+                   cache.features.data());
     // Destroyed without Finish(): an interrupted run.
   }
   EXPECT_FALSE(util::FileExists(path));
-  EXPECT_THROW(ReadFeatureCache(FeatureCacheWriter::PartialPath(path)), std::runtime_error);
+  EXPECT_THROW(ReadFeatureCache(FeatureCacheWriter::PartialPath(path)),
+               std::runtime_error);
   CacheMetadata other = cache.metadata;
   other.layer = "fc7";
   EXPECT_THROW(FeatureCacheWriter::Resume(path, other), std::runtime_error);
   auto writer = FeatureCacheWriter::Resume(path, cache.metadata);
   ASSERT_NE(writer, nullptr);
   EXPECT_EQ(writer->num_samples(), 10);
-  writer->Append({samples.begin() + 10, samples.end()}, cache.features.data() + 10 * d);
+  writer->Append({samples.begin() + 10, samples.end()},
+                 cache.features.data() + 10 * d);
   writer->Finish();
   const FeatureCache back = ReadFeatureCache(path);
   EXPECT_EQ(back.features, cache.features);
@@ -148,13 +151,17 @@ TEST(FeatureCacheTest, InvalidCachesAreRejectedWithTheField) {
     ReadFeatureCache(path);
     FAIL();
   } catch (const std::runtime_error& e) {
-    EXPECT_NE(std::string(e.what()).find("/class_ids[3]"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("/class_ids[3]"), std::string::npos)
+        << e.what();
   }
   cache = SmallCache();
   cache.rotations[2](0, 0) += 0.1;
   WriteFeatureCache(path, cache);
   EXPECT_THROW(ReadFeatureCache(path), std::runtime_error);
-  { util::HdfFile f(path, util::HdfFile::Mode::kCreate); f.WriteStrings("/x", {"y"}); }
+  {
+    util::HdfFile f(path, util::HdfFile::Mode::kCreate);
+    f.WriteStrings("/x", {"y"});
+  }
   EXPECT_THROW(ReadFeatureCache(path), std::runtime_error);
   std::remove(path.c_str());
 }

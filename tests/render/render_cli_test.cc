@@ -6,10 +6,9 @@
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
-#include <string>
-
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <string>
 
 #include "tests/cli_test_util.h"
 
@@ -53,10 +52,10 @@ TEST_F(RenderCli, WritesDatasetAndContactSheet) {
   EXPECT_NE(r.output.find("\"rendered\": 4"), std::string::npos) << r.output;
   for (const char* cls : {"car", "chair"}) {
     const std::string c = cls;
-    EXPECT_TRUE(
-        fs::exists(dir_ + "/ds/Annotations/" + c + "_imagenet/val_imagenet_" + c + "_000001.mat"));
-    EXPECT_TRUE(
-        fs::exists(dir_ + "/ds/Images/" + c + "_imagenet/val_imagenet_" + c + "_000001.jpg"));
+    EXPECT_TRUE(fs::exists(dir_ + "/ds/Annotations/" + c +
+                           "_imagenet/val_imagenet_" + c + "_000001.mat"));
+    EXPECT_TRUE(fs::exists(dir_ + "/ds/Images/" + c +
+                           "_imagenet/val_imagenet_" + c + "_000001.jpg"));
     EXPECT_TRUE(fs::exists(dir_ + "/ds/Image_sets/" + c + "_imagenet_val.txt"));
     EXPECT_TRUE(fs::exists(dir_ + "/ds/CAD/" + c + ".mat"));
     EXPECT_TRUE(fs::exists(dir_ + "/ds/CAD/" + c + "/10.off"));
@@ -96,15 +95,17 @@ TEST_F(RenderCli, BadInputIsOneClearLine) {
 // away from the object (mask 0, eroded by 4 px against JPEG ringing and
 // anti-aliasing) must all be near one of them; without the flag almost none
 // are. A directory without images, or with an undecodable one, is an error.
-double FractionOfBackgroundNearPhotoColours(const std::string& dataset, int images) {
+double FractionOfBackgroundNearPhotoColours(const std::string& dataset,
+                                            int images) {
   const cv::Vec3b magenta(255, 0, 255), cyan(255, 255, 0);  // BGR
   int64_t near = 0, total = 0;
   for (int k = 0; k < images; ++k) {  // ids are val_imagenet_car_000000, ...
     char name[40];
     std::snprintf(name, sizeof(name), "val_imagenet_car_%06d", k);
-    const cv::Mat image = cv::imread(dataset + "/Images/car_imagenet/" + name + ".jpg");
-    const cv::Mat mask = cv::imread(dataset + "/Masks/car_imagenet/" + name + ".png",
-                                    cv::IMREAD_GRAYSCALE);
+    const cv::Mat image =
+        cv::imread(dataset + "/Images/car_imagenet/" + name + ".jpg");
+    const cv::Mat mask = cv::imread(
+        dataset + "/Masks/car_imagenet/" + name + ".png", cv::IMREAD_GRAYSCALE);
     EXPECT_FALSE(image.empty() || mask.empty()) << name;
     if (image.empty() || mask.empty()) continue;
     cv::Mat background = mask == 0;
@@ -114,7 +115,9 @@ double FractionOfBackgroundNearPhotoColours(const std::string& dataset, int imag
         if (!background.at<uint8_t>(y, x)) continue;
         const cv::Vec3b p = image.at<cv::Vec3b>(y, x);
         auto close = [&](const cv::Vec3b& c) {
-          return std::abs(p[0] - c[0]) + std::abs(p[1] - c[1]) + std::abs(p[2] - c[2]) < 60;
+          return std::abs(p[0] - c[0]) + std::abs(p[1] - c[1]) +
+                     std::abs(p[2] - c[2]) <
+                 60;
         };
         near += close(magenta) || close(cyan);
         ++total;
@@ -127,29 +130,40 @@ double FractionOfBackgroundNearPhotoColours(const std::string& dataset, int imag
 
 TEST_F(RenderCli, BackgroundsFromPhotoDirectory) {
   fs::create_directories(dir_ + "/photos/sub");
-  cv::imwrite(dir_ + "/photos/a.png", cv::Mat(120, 200, CV_8UC3, cv::Scalar(255, 0, 255)));
-  cv::imwrite(dir_ + "/photos/sub/b.jpg", cv::Mat(300, 160, CV_8UC3, cv::Scalar(255, 255, 0)));
+  cv::imwrite(dir_ + "/photos/a.png",
+              cv::Mat(120, 200, CV_8UC3, cv::Scalar(255, 0, 255)));
+  cv::imwrite(dir_ + "/photos/sub/b.jpg",
+              cv::Mat(300, 160, CV_8UC3, cv::Scalar(255, 255, 0)));
   const std::string common =
-      " --classes=car --images_per_class=6 --size=96 --split=val --seed=4 --quiet";
-  Result r = RunRender("--out=" + dir_ + "/photo_ds --backgrounds=" + dir_ + "/photos" + common);
+      " --classes=car --images_per_class=6 --size=96 --split=val --seed=4 "
+      "--quiet";
+  Result r = RunRender("--out=" + dir_ + "/photo_ds --backgrounds=" + dir_ +
+                       "/photos" + common);
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const double with_photos = FractionOfBackgroundNearPhotoColours(dir_ + "/photo_ds", 6);
+  const double with_photos =
+      FractionOfBackgroundNearPhotoColours(dir_ + "/photo_ds", 6);
   r = RunRender("--out=" + dir_ + "/procedural_ds" + common);
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const double procedural = FractionOfBackgroundNearPhotoColours(dir_ + "/procedural_ds", 6);
-  std::printf("background pixels near the photo colours: %.4f with photos, %.4f procedural\n",
-              with_photos, procedural);
+  const double procedural =
+      FractionOfBackgroundNearPhotoColours(dir_ + "/procedural_ds", 6);
+  std::printf(
+      "background pixels near the photo colours: %.4f with photos, %.4f "
+      "procedural\n",
+      with_photos, procedural);
   EXPECT_GT(with_photos, 0.97);
   EXPECT_LT(procedural, 0.1);
 
   fs::create_directories(dir_ + "/empty");
-  r = RunRender("--out=" + dir_ + "/x --backgrounds=" + dir_ + "/empty" + common);
+  r = RunRender("--out=" + dir_ + "/x --backgrounds=" + dir_ + "/empty" +
+                common);
   EXPECT_NE(r.exit_code, 0);
-  EXPECT_NE(r.output.find("no .jpg/.png/.bmp images"), std::string::npos) << r.output;
+  EXPECT_NE(r.output.find("no .jpg/.png/.bmp images"), std::string::npos)
+      << r.output;
   std::FILE* f = std::fopen((dir_ + "/photos/broken.png").c_str(), "w");
   std::fputs("not a png", f);
   std::fclose(f);
-  r = RunRender("--out=" + dir_ + "/x --backgrounds=" + dir_ + "/photos" + common);
+  r = RunRender("--out=" + dir_ + "/x --backgrounds=" + dir_ + "/photos" +
+                common);
   EXPECT_NE(r.exit_code, 0);
   EXPECT_NE(r.output.find("broken.png"), std::string::npos) << r.output;
   EXPECT_FALSE(fs::exists(dir_ + "/x/Annotations"));

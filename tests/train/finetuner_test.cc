@@ -1,5 +1,6 @@
 #include "src/train/finetuner.h"
 
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -7,8 +8,6 @@
 #include <cstdio>
 #include <random>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "network/architecture.h"
 #include "network/model_file.h"
@@ -43,20 +42,25 @@ Eigen::Matrix3d RandomRotation(std::mt19937* rng) {
 // network (network/pose_model.h), in double precision, against central
 // differences, at a few parameters of every layer with parameters.
 TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
-  for (RotationParam param : {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param :
+       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
     network::ArchitectureSpec spec;
     std::string error;
-    ASSERT_TRUE(network::ParseArchitectureString(kTinyFeatures, "tiny", &spec, &error)) << error;
+    ASSERT_TRUE(
+        network::ParseArchitectureString(kTinyFeatures, "tiny", &spec, &error))
+        << error;
     auto features = std::make_unique<network::NetworkT<double>>(spec);
     std::vector<std::unique_ptr<network::NetworkT<double>>> heads;
     for (int h = 0; h < 2; ++h) {
       network::PoseHeadOptions o;
       o.input_dim = 10;
       o.hidden = {6};
-      o.output = param == RotationParam::kAxisAngle ? network::PoseOutput::kAxisAngle
-                                                     : network::PoseOutput::kQuaternion;
+      o.output = param == RotationParam::kAxisAngle
+                     ? network::PoseOutput::kAxisAngle
+                     : network::PoseOutput::kQuaternion;
       o.seed = 11 + h;
-      heads.push_back(std::make_unique<network::NetworkT<double>>(network::PoseHeadSpec(o)));
+      heads.push_back(std::make_unique<network::NetworkT<double>>(
+          network::PoseHeadSpec(o)));
     }
     network::PoseModelT<double> model(std::move(features), std::move(heads));
     const int n = 8;
@@ -75,20 +79,22 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
     }
     network::TensorT<double> grad(network::Shape{n, model.output_dim()});
     auto loss_at = [&]() {
-      return WeightedGeodesicLoss<double>(param, model.Forward(images, class_ids), targets,
-                                          weights, nullptr);
+      return WeightedGeodesicLoss<double>(
+          param, model.Forward(images, class_ids), targets, weights, nullptr);
     };
-    WeightedGeodesicLoss<double>(param, model.Forward(images, class_ids), targets, weights,
-                                 &grad);
+    WeightedGeodesicLoss<double>(param, model.Forward(images, class_ids),
+                                 targets, weights, &grad);
     model.Backward(grad);
-    std::vector<network::ParameterT<double>*> parameters = model.features().parameters();
+    std::vector<network::ParameterT<double>*> parameters =
+        model.features().parameters();
     for (int h = 0; h < 2; ++h) {
       for (auto* p : model.head(h).parameters()) parameters.push_back(p);
     }
     int checked = 0, kinks = 0;
     for (network::ParameterT<double>* p : parameters) {
       // Copy the analytic gradient first: Forward/Backward below overwrite it.
-      std::vector<double> analytic(p->grad.data(), p->grad.data() + p->grad.size());
+      std::vector<double> analytic(p->grad.data(),
+                                   p->grad.data() + p->grad.size());
       for (int64_t k : {int64_t{0}, p->value.size() / 2, p->value.size() - 1}) {
         double& w = p->value.data()[k];
         const double saved = w, h = 1e-6;
@@ -99,11 +105,13 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
         w = saved;
         const double centre = loss_at();
         const double numeric = (plus - minus) / (2 * h);
-        if (std::abs((plus - centre) - (centre - minus)) / h > 1e-3 * std::max(1.0, std::abs(numeric))) {
+        if (std::abs((plus - centre) - (centre - minus)) / h >
+            1e-3 * std::max(1.0, std::abs(numeric))) {
           ++kinks;  // a ReLU / max-pool switch inside the step
           continue;
         }
-        EXPECT_NEAR(analytic[k], numeric, 1e-6 * std::max(1.0, std::abs(numeric)))
+        EXPECT_NEAR(analytic[k], numeric,
+                    1e-6 * std::max(1.0, std::abs(numeric)))
             << p->name << "[" << k << "]";
         ++checked;
       }
@@ -114,7 +122,8 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
 }
 
 int RunPosereg(const std::string& args) {
-  const std::string command = "'" + std::string(POSEREG_BIN) + "' " + args + " > /dev/null 2>&1";
+  const std::string command =
+      "'" + std::string(POSEREG_BIN) + "' " + args + " > /dev/null 2>&1";
   const int status = std::system(command.c_str());
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;
 }
@@ -126,17 +135,19 @@ int RunPosereg(const std::string& args) {
 class FinetuneRunTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = std::string(POSEREG_BINARY_DIR) + "/test_tmp/finetune_" + std::to_string(::getpid());
+    dir_ = std::string(POSEREG_BINARY_DIR) + "/test_tmp/finetune_" +
+           std::to_string(::getpid());
     std::system(("rm -rf '" + dir_ + "'").c_str());
     std::string error;
     ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
-    ASSERT_EQ(RunPosereg("render --out=" + dir_ + "/data --classes=car,chair --images_per_class=24 "
-                  "--size=96 --split=train --seed=5 --quiet"),
+    ASSERT_EQ(RunPosereg("render --out=" + dir_ +
+                         "/data --classes=car,chair --images_per_class=24 "
+                         "--size=96 --split=train --seed=5 --quiet"),
               0);
     network::ArchitectureSpec spec;
-    ASSERT_TRUE(network::LoadArchitecture(std::string(POSEREG_SOURCE_DIR) +
-                                              "/data/arch/vggm_small.json",
-                                          &spec, &error))
+    ASSERT_TRUE(network::LoadArchitecture(
+        std::string(POSEREG_SOURCE_DIR) + "/data/arch/vggm_small.json", &spec,
+        &error))
         << error;
     network::Network net(spec);
     net.InitializeParameters(9);
@@ -144,13 +155,19 @@ class FinetuneRunTest : public ::testing::Test {
     metadata.has_preprocessing = true;
     metadata.preprocessing.mean = {104, 117, 123};
     metadata.preprocessing.scale = 1.0 / 64;
-    metadata.preprocessing.input_height = metadata.preprocessing.input_width = 96;
-    ASSERT_TRUE(network::SaveModel(dir_ + "/model.h5", net, metadata, &error)) << error;
-    ASSERT_EQ(RunPosereg("cache --dataset=" + dir_ + "/data --split=imagenet_train --model=" + dir_ +
-                  "/model.h5 --layer=fc6 --out=" + dir_ + "/train.h5 --quiet"),
-              0);
-    ASSERT_EQ(RunPosereg("fit --cache=" + dir_ + "/train.h5 --hidden=32,16 --stage1_iterations=20 "
-                  "--stage2_iterations=20 --out=" + dir_ + "/heads.h5 --quiet"),
+    metadata.preprocessing.input_height = metadata.preprocessing.input_width =
+        96;
+    ASSERT_TRUE(network::SaveModel(dir_ + "/model.h5", net, metadata, &error))
+        << error;
+    ASSERT_EQ(
+        RunPosereg("cache --dataset=" + dir_ +
+                   "/data --split=imagenet_train --model=" + dir_ +
+                   "/model.h5 --layer=fc6 --out=" + dir_ + "/train.h5 --quiet"),
+        0);
+    ASSERT_EQ(RunPosereg("fit --cache=" + dir_ +
+                         "/train.h5 --hidden=32,16 --stage1_iterations=20 "
+                         "--stage2_iterations=20 --out=" +
+                         dir_ + "/heads.h5 --quiet"),
               0);
   }
   static FinetuneOptions Options(const std::string& out) {
@@ -177,11 +194,12 @@ std::string FinetuneRunTest::dir_;
 TEST_F(FinetuneRunTest, LowersTheTrainingLossAndResumesExactly) {
   FinetuneResult straight;
   std::string error;
-  ASSERT_TRUE(Finetune(Options(dir_ + "/ft_straight"), &straight, &error)) << error;
+  ASSERT_TRUE(Finetune(Options(dir_ + "/ft_straight"), &straight, &error))
+      << error;
   ASSERT_TRUE(straight.finished);
   EXPECT_EQ(straight.num_samples, 48);
-  std::printf("weighted geodesic loss %.4f -> %.4f rad; epochs:", straight.initial_loss,
-              straight.final_loss);
+  std::printf("weighted geodesic loss %.4f -> %.4f rad; epochs:",
+              straight.initial_loss, straight.final_loss);
   for (const auto& e : straight.epochs) std::printf(" %.4f", e.train_loss);
   std::printf("\n");
   EXPECT_LT(straight.final_loss, straight.initial_loss);
@@ -193,16 +211,19 @@ TEST_F(FinetuneRunTest, LowersTheTrainingLossAndResumesExactly) {
   EXPECT_FALSE(partial.finished);
   EXPECT_TRUE(util::FileExists(dir_ + "/ft_resumed/finetune.ckpt.h5"));
   FinetuneResult resumed;
-  ASSERT_TRUE(Finetune(Options(dir_ + "/ft_resumed"), &resumed, &error)) << error;
+  ASSERT_TRUE(Finetune(Options(dir_ + "/ft_resumed"), &resumed, &error))
+      << error;
   ASSERT_TRUE(resumed.finished);
   EXPECT_TRUE(resumed.resumed);
   EXPECT_EQ(resumed.final_loss, straight.final_loss);
-  const HeadSet a = LoadHeads(straight.heads_path), b = LoadHeads(resumed.heads_path);
+  const HeadSet a = LoadHeads(straight.heads_path),
+                b = LoadHeads(resumed.heads_path);
   ASSERT_EQ(a.heads.size(), b.heads.size());
   for (size_t c = 0; c < a.heads.size(); ++c) {
     ASSERT_TRUE(a.heads[c] && b.heads[c]);
     for (int64_t k = 0; k < a.heads[c]->num_parameters(); ++k) {
-      ASSERT_EQ(a.heads[c]->flat_parameters().data()[k], b.heads[c]->flat_parameters().data()[k])
+      ASSERT_EQ(a.heads[c]->flat_parameters().data()[k],
+                b.heads[c]->flat_parameters().data()[k])
           << a.class_names[c] << " parameter " << k;
     }
   }

@@ -1,8 +1,8 @@
 #include "src/train/flip_tta.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "src/features/synthetic_cache.h"
 #include "src/so3/distance.h"
@@ -29,9 +29,10 @@ TEST(FlipTtaTest, FindsEveryMirrorPairOfAFlipCache) {
   for (const MirrorPair& p : pairs) {
     EXPECT_EQ(cache.sample_ids[p.mirrored], cache.sample_ids[p.direct] + "_f");
     // The labels are mirror images of each other.
-    EXPECT_LT(so3::GeodesicDistance(so3::FlipRotation(cache.rotations[p.direct]),
-                                    cache.rotations[p.mirrored]),
-              1e-12);
+    EXPECT_LT(
+        so3::GeodesicDistance(so3::FlipRotation(cache.rotations[p.direct]),
+                              cache.rotations[p.mirrored]),
+        1e-12);
   }
   // No pairs in a cache without flips.
   o.mirror_pairs = false;
@@ -52,21 +53,26 @@ TEST(FlipTtaTest, PairsNeedTheSameSourceObject) {
 // Exact predictions survive fusion; otherwise the fused rotation is the
 // geodesic midpoint of P and FlipRotation(P'), computed here independently
 // as A Exp(Log(A^T B) / 2).
-TEST(FlipTtaTest, FusionIsTheGeodesicMidpointOfThePredictionAndTheMappedBackMirror) {
+TEST(FlipTtaTest,
+     FusionIsTheGeodesicMidpointOfThePredictionAndTheMappedBackMirror) {
   std::mt19937 rng(3);
   for (int trial = 0; trial < 50; ++trial) {
     const Eigen::Matrix3d truth = RandomRotation(&rng);
-    EXPECT_LT(so3::GeodesicDistance(FuseWithMirror(truth, so3::FlipRotation(truth)), truth),
+    EXPECT_LT(so3::GeodesicDistance(
+                  FuseWithMirror(truth, so3::FlipRotation(truth)), truth),
               1e-9);
     // Two predictions with errors of up to ~0.6 rad.
     const Eigen::Vector3d e1 = 0.35 * Eigen::Vector3d::Random();
     const Eigen::Vector3d e2 = 0.35 * Eigen::Vector3d::Random();
     const Eigen::Matrix3d direct = truth * so3::Exp<double>(e1);
     const Eigen::Matrix3d back = truth * so3::Exp<double>(e2);
-    const Eigen::Matrix3d fused = FuseWithMirror(direct, so3::FlipRotation(back));
+    const Eigen::Matrix3d fused =
+        FuseWithMirror(direct, so3::FlipRotation(back));
     const Eigen::Matrix3d midpoint =
-        direct * so3::Exp<double>(0.5 * so3::Log<double>(direct.transpose() * back));
-    EXPECT_LT(so3::GeodesicDistance(fused, midpoint), 1e-6) << "trial " << trial;
+        direct *
+        so3::Exp<double>(0.5 * so3::Log<double>(direct.transpose() * back));
+    EXPECT_LT(so3::GeodesicDistance(fused, midpoint), 1e-6)
+        << "trial " << trial;
   }
 }
 

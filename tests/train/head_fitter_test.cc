@@ -1,13 +1,12 @@
 #include "src/train/head_fitter.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <string>
-
-#include <gtest/gtest.h>
 
 #include "src/features/synthetic_cache.h"
 #include "src/util/atomic_file.h"
@@ -65,12 +64,15 @@ TEST_P(EverySolverTest, ReachesHeldOutMedErrUnderThreeDegrees) {
   const features::FeatureCache train = Cache(1000, 2);
   const features::FeatureCache val = Cache(200, 3);
   HeadSet heads;
-  const auto results = FitAllHeads(SmallHead(GetParam().solver, GetParam().param), train, &val, &heads);
+  const auto results = FitAllHeads(
+      SmallHead(GetParam().solver, GetParam().param), train, &val, &heads);
   ASSERT_EQ(results.size(), 2u);
   for (const HeadFitResult& r : results) {
-    std::printf("%s %s: val MedErr %.3f deg, acc %.3f, %.2f s, %lld evaluations\n",
-                SolverName(GetParam().solver), r.class_name.c_str(), r.val_mederr_deg,
-                r.val_acc_pi6, r.wall_seconds, static_cast<long long>(r.gradient_evaluations));
+    std::printf(
+        "%s %s: val MedErr %.3f deg, acc %.3f, %.2f s, %lld evaluations\n",
+        SolverName(GetParam().solver), r.class_name.c_str(), r.val_mederr_deg,
+        r.val_acc_pi6, r.wall_seconds,
+        static_cast<long long>(r.gradient_evaluations));
     EXPECT_LT(r.val_mederr_deg, 3.0) << r.class_name;
     EXPECT_GE(r.val_mederr_deg, 0.0);
   }
@@ -78,21 +80,24 @@ TEST_P(EverySolverTest, ReachesHeldOutMedErrUnderThreeDegrees) {
 
 INSTANTIATE_TEST_SUITE_P(
     Solvers, EverySolverTest,
-    ::testing::Values(SolverCase{Solver::kCeresLbfgs, RotationParam::kAxisAngle},
-                      SolverCase{Solver::kCeresLbfgs, RotationParam::kQuaternion},
-                      SolverCase{Solver::kCeresLm, RotationParam::kAxisAngle},
-                      SolverCase{Solver::kCeresLm, RotationParam::kQuaternion},
-                      SolverCase{Solver::kAdam, RotationParam::kAxisAngle},
-                      SolverCase{Solver::kAdam, RotationParam::kQuaternion},
-                      SolverCase{Solver::kSgd, RotationParam::kAxisAngle},
-                      SolverCase{Solver::kSgd, RotationParam::kQuaternion}),
+    ::testing::Values(
+        SolverCase{Solver::kCeresLbfgs, RotationParam::kAxisAngle},
+        SolverCase{Solver::kCeresLbfgs, RotationParam::kQuaternion},
+        SolverCase{Solver::kCeresLm, RotationParam::kAxisAngle},
+        SolverCase{Solver::kCeresLm, RotationParam::kQuaternion},
+        SolverCase{Solver::kAdam, RotationParam::kAxisAngle},
+        SolverCase{Solver::kAdam, RotationParam::kQuaternion},
+        SolverCase{Solver::kSgd, RotationParam::kAxisAngle},
+        SolverCase{Solver::kSgd, RotationParam::kQuaternion}),
     [](const auto& info) {
       return std::string(SolverName(info.param.solver)) +
-             (info.param.param == RotationParam::kAxisAngle ? "_axis_angle" : "_quaternion");
+             (info.param.param == RotationParam::kAxisAngle ? "_axis_angle"
+                                                            : "_quaternion");
     });
 
 // All parameters and BatchNorm buffers of two heads, bit for bit.
-void ExpectSameHead(network::Network& a, network::Network& b, const std::string& what) {
+void ExpectSameHead(network::Network& a, network::Network& b,
+                    const std::string& what) {
   ASSERT_EQ(a.num_parameters(), b.num_parameters()) << what;
   int64_t differing = 0;
   for (int64_t k = 0; k < a.num_parameters(); ++k) {
@@ -105,13 +110,15 @@ void ExpectSameHead(network::Network& a, network::Network& b, const std::string&
     const auto& y = b.buffers()[i]->value;
     ASSERT_EQ(x.size(), y.size());
     for (int64_t k = 0; k < x.size(); ++k) {
-      ASSERT_EQ(x.data()[k], y.data()[k]) << what << ": buffer " << a.buffers()[i]->name;
+      ASSERT_EQ(x.data()[k], y.data()[k])
+          << what << ": buffer " << a.buffers()[i]->name;
     }
   }
 }
 
 std::string FreshDir(const std::string& name) {
-  const std::string dir = std::string(POSEREG_BINARY_DIR) + "/test_tmp/head_fitter_" + name;
+  const std::string dir =
+      std::string(POSEREG_BINARY_DIR) + "/test_tmp/head_fitter_" + name;
   std::system(("rm -rf '" + dir + "'").c_str());
   return dir;
 }
@@ -133,8 +140,9 @@ TEST_P(ResumeTest, ResumedFitEqualsUninterruptedFit) {
   o.lm_lbfgs_iterations = 20;
   o.lm_rounds = 2;
   o.lbfgs_segment_iterations = 10;
-  const std::string name = std::string(SolverName(GetParam().solver)) +
-                           (GetParam().param == RotationParam::kAxisAngle ? "_aa" : "_q");
+  const std::string name =
+      std::string(SolverName(GetParam().solver)) +
+      (GetParam().param == RotationParam::kAxisAngle ? "_aa" : "_q");
 
   FitOptions straight = o;
   straight.checkpoint_dir = FreshDir(name + "_straight");
@@ -145,20 +153,25 @@ TEST_P(ResumeTest, ResumedFitEqualsUninterruptedFit) {
   interrupted.checkpoint_dir = FreshDir(name + "_resumed");
   interrupted.interrupt_after_checkpoints = 3;
   HeadSet partial;
-  EXPECT_THROW(FitAllHeads(interrupted, train, nullptr, &partial), FitInterrupted);
-  const std::string progress = interrupted.checkpoint_dir + "/head_car.progress.h5";
-  ASSERT_TRUE(util::FileExists(progress)) << "no in-class checkpoint was written";
+  EXPECT_THROW(FitAllHeads(interrupted, train, nullptr, &partial),
+               FitInterrupted);
+  const std::string progress =
+      interrupted.checkpoint_dir + "/head_car.progress.h5";
+  ASSERT_TRUE(util::FileExists(progress))
+      << "no in-class checkpoint was written";
   EXPECT_FALSE(util::FileExists(interrupted.checkpoint_dir + "/head_car.h5"));
 
   FitOptions resumed = interrupted;
   resumed.interrupt_after_checkpoints = 0;
   HeadSet actual;
   FitAllHeads(resumed, train, nullptr, &actual);
-  EXPECT_FALSE(util::FileExists(progress)) << "the finished head supersedes the progress file";
+  EXPECT_FALSE(util::FileExists(progress))
+      << "the finished head supersedes the progress file";
   ASSERT_EQ(actual.heads.size(), expected.heads.size());
   for (size_t c = 0; c < expected.heads.size(); ++c) {
     ASSERT_TRUE(expected.heads[c] && actual.heads[c]);
-    ExpectSameHead(*expected.heads[c], *actual.heads[c], name + " " + expected.class_names[c]);
+    ExpectSameHead(*expected.heads[c], *actual.heads[c],
+                   name + " " + expected.class_names[c]);
   }
 }
 
@@ -176,7 +189,8 @@ TEST(GatherClassTest, ConsecutiveRowsInPlaceOthersCopied) {
   features::FeatureCache interleaved = grouped;  // rows 0,5,1,6,...
   for (int64_t i = 0; i < grouped.num_samples; ++i) {
     const int64_t from = (i % 2) * 5 + i / 2;
-    std::copy_n(grouped.feature_row(from), 3, interleaved.features.data() + i * 3);
+    std::copy_n(grouped.feature_row(from), 3,
+                interleaved.features.data() + i * 3);
     interleaved.class_ids[i] = grouped.class_ids[from];
     interleaved.rotations[i] = grouped.rotations[from];
   }
@@ -218,19 +232,22 @@ TEST(ResumeSettingsTest, ProgressFromOtherSettingsIsIgnored) {
   HeadSet expected;
   FitAllHeads(fresh, train, nullptr, &expected);
   for (size_t c = 0; c < expected.heads.size(); ++c) {
-    ExpectSameHead(*expected.heads[c], *resumed.heads[c], expected.class_names[c]);
+    ExpectSameHead(*expected.heads[c], *resumed.heads[c],
+                   expected.class_names[c]);
   }
 }
 
 INSTANTIATE_TEST_SUITE_P(
     Solvers, ResumeTest,
-    ::testing::Values(SolverCase{Solver::kCeresLbfgs, RotationParam::kAxisAngle},
+    ::testing::Values(SolverCase{Solver::kCeresLbfgs,
+                                 RotationParam::kAxisAngle},
                       SolverCase{Solver::kCeresLm, RotationParam::kQuaternion},
                       SolverCase{Solver::kAdam, RotationParam::kAxisAngle},
                       SolverCase{Solver::kSgd, RotationParam::kQuaternion}),
     [](const auto& info) {
       return std::string(SolverName(info.param.solver)) +
-             (info.param.param == RotationParam::kAxisAngle ? "_axis_angle" : "_quaternion");
+             (info.param.param == RotationParam::kAxisAngle ? "_axis_angle"
+                                                            : "_quaternion");
     });
 
 }  // namespace

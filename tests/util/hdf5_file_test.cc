@@ -1,18 +1,18 @@
 #include "src/util/hdf5_file.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <cstdio>
 #include <fstream>
 #include <string>
 
-#include <gtest/gtest.h>
-
 namespace posereg::util {
 namespace {
 
 std::string TempPath(const std::string& name) {
-  return ::testing::TempDir() + "/" + name + "." + std::to_string(::getpid()) + ".h5";
+  return ::testing::TempDir() + "/" + name + "." + std::to_string(::getpid()) +
+         ".h5";
 }
 
 TEST(HdfFileTest, WholeDatasetsRoundTrip) {
@@ -32,12 +32,14 @@ TEST(HdfFileTest, WholeDatasetsRoundTrip) {
   }
   HdfFile f(path, HdfFile::Mode::kRead);
   std::vector<int64_t> shape;
-  EXPECT_EQ(f.ReadFloat("/group/a", &shape), (std::vector<float>{1.5f, -2.f, 3.25f, 4.f, 5.f, 6.f}));
+  EXPECT_EQ(f.ReadFloat("/group/a", &shape),
+            (std::vector<float>{1.5f, -2.f, 3.25f, 4.f, 5.f, 6.f}));
   EXPECT_EQ(shape, (std::vector<int64_t>{2, 3}));
   // Stored double read as float and int read as double: converted by value.
   EXPECT_FLOAT_EQ(f.ReadFloat("/b", nullptr)[1], 0.2f);
   EXPECT_EQ(f.ReadDouble("/c", nullptr)[1], -8.0);
-  EXPECT_EQ(f.ReadStrings("/names"), (std::vector<std::string>{"car", "", "diningtable"}));
+  EXPECT_EQ(f.ReadStrings("/names"),
+            (std::vector<std::string>{"car", "", "diningtable"}));
   EXPECT_EQ(f.GetStringAttribute("/", "format"), "posereg.test");
   EXPECT_EQ(f.GetIntAttribute("/", "version"), 3);
   EXPECT_EQ(f.GetDoubleAttribute("/group/a", "scale"), 0.5);
@@ -62,7 +64,8 @@ TEST(HdfFileTest, SameContentWrittenLaterGivesTheSameBytes) {
     std::ifstream in(path, std::ios::binary);
     return std::string(std::istreambuf_iterator<char>(in), {});
   };
-  const std::string first = TempPath("untimed_a"), second = TempPath("untimed_b");
+  const std::string first = TempPath("untimed_a"),
+                    second = TempPath("untimed_b");
   write(first);
   ::sleep(2);  // HDF5 stores times in whole seconds
   write(second);
@@ -82,7 +85,8 @@ TEST(HdfFileTest, ExtendableDatasetsAppendAndResize) {
     f.CreateExtendableStrings("/sample_ids", 2);
     for (int chunk = 0; chunk < 3; ++chunk) {
       std::vector<float> rows(3 * 4);
-      for (size_t i = 0; i < rows.size(); ++i) rows[i] = 0.25f * (chunk * 12 + i);
+      for (size_t i = 0; i < rows.size(); ++i)
+        rows[i] = 0.25f * (chunk * 12 + i);
       std::vector<int32_t> ids = {chunk, chunk, chunk};
       f.AppendRows("/features", 3, rows.data(), HdfType::kFloat16);
       f.AppendRows("/ids", 3, ids.data(), HdfType::kInt32);
@@ -95,7 +99,8 @@ TEST(HdfFileTest, ExtendableDatasetsAppendAndResize) {
   const std::vector<float> features = f.ReadFloat("/features", &shape);
   ASSERT_EQ(shape, (std::vector<int64_t>{9, 4}));
   // Multiples of 0.25 up to 9 are exact in half precision.
-  for (size_t i = 0; i < features.size(); ++i) EXPECT_EQ(features[i], 0.25f * i);
+  for (size_t i = 0; i < features.size(); ++i)
+    EXPECT_EQ(features[i], 0.25f * i);
   EXPECT_EQ(f.Shape("/ids"), (std::vector<int64_t>{7}));
   EXPECT_EQ(f.ReadStrings("/sample_ids")[6], "s2");
   std::vector<float> rows(2 * 4);
@@ -107,7 +112,10 @@ TEST(HdfFileTest, ExtendableDatasetsAppendAndResize) {
 
 TEST(HdfFileTest, ErrorsNameTheFileAndObject) {
   const std::string path = TempPath("errors");
-  { HdfFile f(path, HdfFile::Mode::kCreate); f.WriteStrings("/s", {"x"}); }
+  {
+    HdfFile f(path, HdfFile::Mode::kCreate);
+    f.WriteStrings("/s", {"x"});
+  }
   HdfFile f(path, HdfFile::Mode::kRead);
   try {
     f.ReadFloat("/nope", nullptr);
@@ -116,8 +124,10 @@ TEST(HdfFileTest, ErrorsNameTheFileAndObject) {
     EXPECT_NE(std::string(e.what()).find(path), std::string::npos);
     EXPECT_NE(std::string(e.what()).find("/nope"), std::string::npos);
   }
-  EXPECT_THROW(f.ReadFloat("/s", nullptr), HdfError);      // strings are not numbers
-  EXPECT_THROW(f.GetIntAttribute("/", "version"), HdfError);  // missing attribute
+  EXPECT_THROW(f.ReadFloat("/s", nullptr),
+               HdfError);  // strings are not numbers
+  EXPECT_THROW(f.GetIntAttribute("/", "version"),
+               HdfError);  // missing attribute
   std::remove(path.c_str());
 }
 
@@ -129,10 +139,24 @@ TEST(HdfFileTest, TruncatedAndForeignFilesAreRejected) {
     f.Write("/x", {100000}, big.data());
   }
   std::string bytes;
-  { std::ifstream in(path, std::ios::binary); bytes.assign(std::istreambuf_iterator<char>(in), {}); }
-  { std::ofstream out(path, std::ios::binary | std::ios::trunc); out << bytes.substr(0, 1000); }
-  EXPECT_THROW({ HdfFile f(path, HdfFile::Mode::kRead); f.ReadFloat("/x", nullptr); }, HdfError);
-  { std::ofstream out(path, std::ios::trunc); out << "this is a text file\n"; }
+  {
+    std::ifstream in(path, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  {
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out << bytes.substr(0, 1000);
+  }
+  EXPECT_THROW(
+      {
+        HdfFile f(path, HdfFile::Mode::kRead);
+        f.ReadFloat("/x", nullptr);
+      },
+      HdfError);
+  {
+    std::ofstream out(path, std::ios::trunc);
+    out << "this is a text file\n";
+  }
   EXPECT_FALSE(IsHdf5File(path));
   EXPECT_THROW(HdfFile(path, HdfFile::Mode::kRead), HdfError);
   std::remove(path.c_str());
