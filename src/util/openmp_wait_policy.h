@@ -13,7 +13,7 @@
 // runs, and glibc re-installs the original environment after an executable's
 // .preinit_array functions, so setting it in-process is too late. The
 // process instead executes itself again with the variable set (same PID,
-// same arguments; ~0.1 s of dynamic linking).
+// same arguments; one more start-up, 0.15 s here).
 #ifndef POSEREG_SRC_UTIL_OPENMP_WAIT_POLICY_H_
 #define POSEREG_SRC_UTIL_OPENMP_WAIT_POLICY_H_
 
