@@ -21,8 +21,10 @@
 # machine load before and after it: other jobs share the CPU.
 #
 # What the memory numbers mean: `fit` reads the whole cache into memory
-# (ReadFeatureCache) and then copies each category's rows (GatherClass), so
-# every solver holds about 2 N D 4 bytes of features; a solver's own
+# (ReadFeatureCache), N D 4 bytes of features; a category's rows are used in
+# place when they are consecutive, as in a cache written class by class, and
+# copied otherwise (GatherClass; the figures in docs/solvers.md were taken
+# before that change, with the copy, about 2 N D 4 bytes). A solver's own
 # working memory comes on top. See docs/solvers.md.
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"

@@ -8,7 +8,6 @@
 #include <exception>
 #include <map>
 #include <sstream>
-#include <type_traits>
 
 #include "src/util/atomic_file.h"
 
@@ -100,20 +99,13 @@ void DeleteIfExists(HdfFile& file, const std::string& name) {
   }
 }
 
-template <typename T>
-std::vector<T> ReadTyped(const HdfFile& file, const std::string& name,
-                         std::vector<int64_t>* shape);
-template <>
-std::vector<float> ReadTyped<float>(const HdfFile& file,
-                                    const std::string& name,
-                                    std::vector<int64_t>* shape) {
-  return file.ReadFloat(name, shape);
+void ReadTypedInto(const HdfFile& file, const std::string& name, float* out,
+                   int64_t count) {
+  file.ReadFloatInto(name, out, count);
 }
-template <>
-std::vector<double> ReadTyped<double>(const HdfFile& file,
-                                      const std::string& name,
-                                      std::vector<int64_t>* shape) {
-  return file.ReadDouble(name, shape);
+void ReadTypedInto(const HdfFile& file, const std::string& name, double* out,
+                   int64_t count) {
+  file.ReadDoubleInto(name, out, count);
 }
 
 // Checks the stored shape of `dataset` against `expected`; `owner` names
@@ -155,29 +147,13 @@ bool ReadTensor(const HdfFile& file, const std::string& where,
     return false;
   }
   const std::string prefix = where + ": " + tensor_name + ": ";
+  // Straight into the tensor (the shape is checked): no staging copy of
+  // VGG-M's 300 MB of fc6 weights. On a non-finite value the tensor is left
+  // holding the file's values, and the load fails.
+  value->Resize(expected);
   const int64_t n = expected.NumElements();
-  const T* data = nullptr;
-  std::vector<T> staged;
-  if constexpr (std::is_same_v<T, float>) {
-    if (expected.rank() > 0) {
-      // Straight into the tensor (the shape is checked): no staging copy of
-      // VGG-M's 300 MB of fc6 weights. On a non-finite value the tensor is
-      // left holding the file's values, and the load fails.
-      value->Resize(expected);
-      file.ReadRowsFloat(dataset, 0, expected[0], value->data());
-      data = value->data();
-    }
-  }
-  if (data == nullptr) {
-    std::vector<int64_t> shape;
-    staged = ReadTyped<T>(file, dataset, &shape);
-    if (static_cast<int64_t>(staged.size()) != n) {
-      *error = prefix + "read " + std::to_string(staged.size()) +
-               " values, expected " + std::to_string(n);
-      return false;
-    }
-    data = staged.data();
-  }
+  ReadTypedInto(file, dataset, value->data(), n);
+  const T* data = value->data();
   for (int64_t i = 0; i < n; ++i) {
     if (!std::isfinite(data[i])) {
       std::ostringstream s;
@@ -186,10 +162,6 @@ bool ReadTensor(const HdfFile& file, const std::string& where,
       *error = s.str();
       return false;
     }
-  }
-  if (data == staged.data()) {
-    value->Resize(expected);
-    std::copy(staged.begin(), staged.end(), value->data());
   }
   return true;
 }

@@ -240,25 +240,47 @@ void HdfFile::WriteStrings(const std::string& name,
              type.get(), ptrs.data());
 }
 
-template <typename T>
-static std::vector<T> ReadAs(const HdfFile& file, const std::string& name,
-                             std::vector<int64_t>* shape, hid_t mem_type) {
-  std::vector<int64_t> s = file.Shape(name);
-  if (shape) *shape = s;
-  std::vector<T> values(Product(s));
-  if (values.empty()) return values;
+// The whole numeric dataset `name` (`count` elements) into out, converted
+// to mem_type.
+static void ReadInto(const HdfFile& file, const std::string& name,
+                     hid_t mem_type, int64_t count, void* out) {
+  const int64_t stored = Product(file.Shape(name));
+  if (stored != count) {
+    throw HdfError(file.path() + ": " + name + ": has " +
+                   std::to_string(stored) + " elements, expected " +
+                   std::to_string(count));
+  }
+  if (count == 0) return;
   HdfHandle d(H5Dopen2(file.id(), name.c_str(), H5P_DEFAULT), H5Dclose);
   HdfHandle type(H5Dget_type(d.get()), H5Tclose);
   const H5T_class_t cls = H5Tget_class(type.get());
   if (cls != H5T_FLOAT && cls != H5T_INTEGER) {
     throw HdfError(file.path() + ": " + name + ": not a numeric dataset");
   }
-  if (H5Dread(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, values.data()) <
-      0) {
+  if (H5Dread(d.get(), mem_type, H5S_ALL, H5S_ALL, H5P_DEFAULT, out) < 0) {
     throw HdfError(file.path() + ": " + name +
                    ": cannot read dataset (corrupt or truncated)");
   }
+}
+
+template <typename T>
+static std::vector<T> ReadAs(const HdfFile& file, const std::string& name,
+                             std::vector<int64_t>* shape, hid_t mem_type) {
+  std::vector<int64_t> s = file.Shape(name);
+  if (shape) *shape = s;
+  std::vector<T> values(Product(s));
+  ReadInto(file, name, mem_type, static_cast<int64_t>(values.size()),
+           values.data());
   return values;
+}
+
+void HdfFile::ReadFloatInto(const std::string& name, float* out,
+                            int64_t count) const {
+  ReadInto(*this, name, H5T_NATIVE_FLOAT, count, out);
+}
+void HdfFile::ReadDoubleInto(const std::string& name, double* out,
+                             int64_t count) const {
+  ReadInto(*this, name, H5T_NATIVE_DOUBLE, count, out);
 }
 
 std::vector<float> HdfFile::ReadFloat(const std::string& name,

@@ -75,6 +75,11 @@ class HdfFile {
   std::vector<int32_t> ReadInt32(const std::string& name,
                                  std::vector<int64_t>* shape) const;
   std::vector<std::string> ReadStrings(const std::string& name) const;
+  // Whole-dataset reads into caller memory (no staging copy): `count` must
+  // be the dataset's number of elements, else HdfError.
+  void ReadFloatInto(const std::string& name, float* out, int64_t count) const;
+  void ReadDoubleInto(const std::string& name, double* out,
+                      int64_t count) const;
 
   // Rows [row_begin, row_begin + rows) of a dataset of rank >= 1, into out
   // (rows * prod(shape[1:]) values), converted to float.
