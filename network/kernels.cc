@@ -12,6 +12,8 @@
 #include <limits>
 #include <utility>
 
+#include "network/gemm_parts.h"
+
 namespace posereg::network {
 namespace {
 
@@ -19,291 +21,24 @@ template <typename T>
 using RowMatrix =
     Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
 template <typename T>
-using MatMap = Eigen::Map<RowMatrix<T>>;
-template <typename T>
-using ConstMatMap = Eigen::Map<const RowMatrix<T>>;
-template <typename T>
 using ArrayMap = Eigen::Map<Eigen::Array<T, Eigen::Dynamic, 1>>;
 template <typename T>
 using ConstArrayMap = Eigen::Map<const Eigen::Array<T, Eigen::Dynamic, 1>>;
 template <typename T>
 using RowVec = Eigen::Matrix<T, 1, Eigen::Dynamic>;
 
-std::atomic<int64_t> g_min_parallel_work{int64_t{1} << 18};
-inline bool Parallel(int64_t work) {
-  return work > g_min_parallel_work.load(std::memory_order_relaxed);
-}
-
-// ---- GEMM pieces
-
-// Eigen's packing buffers for one thread, kept for the thread's lifetime and
-// grown as needed: Eigen's product allocates them per call, and on this
-// machine a fresh multi-megabyte buffer costs hundreds of page faults per
-// product (Eigen's own threaded product allocates once in the calling
-// thread; a worker thread's allocation goes through its own malloc arena,
-// which returns large blocks to the system).
-template <typename T>
-T* ThreadPackingBuffer(int which, int64_t elements) {
-  struct Buffer {
-    T* data = nullptr;
-    int64_t capacity = 0;
-    ~Buffer() { std::free(data); }
-  };
-  static thread_local Buffer buffers[2];
-  Buffer& b = buffers[which];
-  if (elements > b.capacity) {
-    std::free(b.data);
-    const std::size_t bytes = (sizeof(T) * elements + 63) / 64 * 64;
-    b.data = static_cast<T*>(std::aligned_alloc(64, bytes));
-    CHECK(b.data != nullptr) << "out of memory: GEMM packing buffer";
-    b.capacity = elements;
-  }
-  return b.data;
-}
-
-// Blocking sizes as Eigen computes them for a single-threaded product with a
-// row-major destination (the problem is transposed to a column-major one,
-// hence mc from the columns), with this thread's persistent buffers.
-template <typename T>
-class ThreadBlocking : public Eigen::internal::level3_blocking<T, T> {
- public:
-  ThreadBlocking(int64_t rows, int64_t cols, int64_t depth) {
-    Eigen::Index kc = depth, mc = cols, nc = rows;
-    Eigen::internal::computeProductBlockingSizes<T, T, 1, Eigen::Index>(
-        kc, mc, nc, Eigen::Index(1));
-    this->m_kc = kc;
-    this->m_mc = mc;
-    this->m_nc = nc;
-    this->m_blockA = ThreadPackingBuffer<T>(0, kc * mc);
-    this->m_blockB = ThreadPackingBuffer<T>(1, kc * nc);
-  }
-};
-
-// C [m, n] += op(A) op(B) on one thread. Eigen's blocked kernel is called
-// directly (internal::general_matrix_matrix_product with no parallel info,
-// as Eigen's own product evaluator does per thread) so that it never starts
-// threads of its own; the row-major destination with LhsOrder/RhsOrder
-// describing op(A)/op(B) mirrors what Eigen's evaluator passes.
-template <typename T, int LhsOrder, int RhsOrder>
-void BlockedGemm(int64_t m, int64_t n, int64_t k, const T* a, int64_t lda,
-                 const T* b, int64_t ldb, T* c, int64_t ldc) {
-  using Eigen::Index;
-  ThreadBlocking<T> blocking(m, n, k);
-  Eigen::internal::general_matrix_matrix_product<
-      Index, T, LhsOrder, false, T, RhsOrder, false, Eigen::RowMajor,
-      1>::run(m, n, k, a, lda, b, ldb, c, 1, ldc, T(1), blocking, nullptr);
-}
-
-template <typename T>
-using StridedMap = Eigen::Map<const RowMatrix<T>, 0, Eigen::OuterStride<>>;
-
-// The stored matrix behind op(X) [rows, cols]: X [rows, cols] with row
-// stride ld, or X [cols, rows] when trans (op(X) = X^T).
-template <typename T>
-StridedMap<T> StoredMap(const T* x, bool trans, int64_t rows, int64_t cols,
-                        int64_t ld) {
-  return trans ? StridedMap<T>(x, cols, rows, Eigen::OuterStride<>(ld))
-               : StridedMap<T>(x, rows, cols, Eigen::OuterStride<>(ld));
-}
-
-// C [m, n] += op(A) op(B), single-threaded.
-template <typename T>
-void GemmAccumulate(bool ta, bool tb, int64_t m, int64_t n, int64_t k,
-                    const T* a, int64_t lda, const T* b, int64_t ldb, T* c,
-                    int64_t ldc) {
-  if (m <= 0 || n <= 0 || k <= 0) return;
-  if (m == 1 || n == 1) {
-    // Matrix-vector products: Eigen's product of a one-row (one-column)
-    // destination is a GEMV, which Eigen never threads.
-    Eigen::Map<RowMatrix<T>, 0, Eigen::OuterStride<>> C(
-        c, m, n, Eigen::OuterStride<>(ldc));
-    const StridedMap<T> A = StoredMap(a, ta, m, k, lda);
-    const StridedMap<T> B = StoredMap(b, tb, k, n, ldb);
-    auto run = [&](const auto& op_a, const auto& op_b) {
-      C.noalias() += op_a * op_b;
-    };
-    if (ta && tb) {
-      run(A.transpose(), B.transpose());
-    } else if (ta) {
-      run(A.transpose(), B);
-    } else if (tb) {
-      run(A, B.transpose());
-    } else {
-      run(A, B);
-    }
-    return;
-  }
-  constexpr int R = Eigen::RowMajor, Cm = Eigen::ColMajor;
-  if (!ta && !tb) {
-    BlockedGemm<T, R, R>(m, n, k, a, lda, b, ldb, c, ldc);
-  } else if (!ta && tb) {
-    BlockedGemm<T, R, Cm>(m, n, k, a, lda, b, ldb, c, ldc);
-  } else if (ta && !tb) {
-    BlockedGemm<T, Cm, R>(m, n, k, a, lda, b, ldb, c, ldc);
-  } else {
-    BlockedGemm<T, Cm, Cm>(m, n, k, a, lda, b, ldb, c, ldc);
-  }
-}
-
-// The block [row0, row1) x [col0, col1) of C that part `part` of `parts`
-// computes: the larger dimension of C is cut (the operand it indexes is the
-// larger one, so each thread reads only its share of it), columns in
-// multiples of 16 (one AVX-512 register of floats), rows in multiples of 4.
-struct GemmBlock {
-  int64_t row0 = 0, row1 = 0, col0 = 0, col1 = 0;
-  bool empty() const { return row1 <= row0 || col1 <= col0; }
-};
-
-inline std::pair<int64_t, int64_t> SplitRange(int64_t size, int part, int parts,
-                                              int64_t granule) {
-  const int64_t chunk = (size + parts - 1) / parts;
-  const int64_t step = (chunk + granule - 1) / granule * granule;
-  const int64_t begin = std::min(size, part * step);
-  return {begin, std::min(size, begin + step)};
-}
-
-inline GemmBlock GemmPartBlock(int64_t m, int64_t n, int part, int parts) {
-  GemmBlock b;
-  if (parts <= 1) {
-    b.row1 = m;
-    b.col1 = n;
-    return b;
-  }
-  constexpr int64_t kColGranule = 16, kRowGranule = 4;
-  const bool split_cols =
-      n >= m ? n >= parts * kColGranule : m < parts * kRowGranule;
-  if (split_cols) {
-    std::tie(b.col0, b.col1) = SplitRange(n, part, parts, kColGranule);
-    b.row1 = m;
-  } else {
-    std::tie(b.row0, b.row1) = SplitRange(m, part, parts, kRowGranule);
-    b.col1 = n;
-  }
-  return b;
-}
-
-// Part `part` of `parts` of C = op(A) op(B) (see Gemm): init(block) prepares
-// the block of C (zero, bias, or nothing to accumulate), then the block gets
-// += op(A) op(B), then post(block) runs on it while it is still in cache
-// (e.g. a fused ReLU).
-struct NoPost {
-  void operator()(const GemmBlock&) const {}
-};
-template <typename T, typename Init, typename Post = NoPost>
-void GemmPart(int part, int parts, bool ta, bool tb, int64_t m, int64_t n,
-              int64_t k, const T* a, int64_t lda, const T* b, int64_t ldb, T* c,
-              int64_t ldc, Init&& init, Post&& post = Post()) {
-  const GemmBlock blk = GemmPartBlock(m, n, part, parts);
-  if (blk.empty()) return;
-  init(blk);
-  // op(A)[row0.., :] starts at row row0 of A, or column row0 of A^T.
-  const T* a0 = ta ? a + blk.row0 : a + blk.row0 * lda;
-  const T* b0 = tb ? b + blk.col0 * ldb : b + blk.col0;
-  GemmAccumulate(ta, tb, blk.row1 - blk.row0, blk.col1 - blk.col0, k, a0, lda,
-                 b0, ldb, c + blk.row0 * ldc + blk.col0, ldc);
-  post(blk);
-}
-
-// max(C, 0) on a block when `enabled` (a ReLU fused into the layer).
-template <typename T>
-struct ReluBlock {
-  T* c;
-  int64_t ldc;
-  bool enabled;
-  void operator()(const GemmBlock& b) const {
-    if (!enabled) return;
-    for (int64_t r = b.row0; r < b.row1; ++r) {
-      T* row = c + r * ldc;
-#pragma omp simd
-      for (int64_t j = b.col0; j < b.col1; ++j)
-        row[j] = row[j] > T(0) ? row[j] : T(0);
-    }
-  }
-};
-
-// Sets a block of C to zero.
-template <typename T>
-struct ZeroBlock {
-  T* c;
-  int64_t ldc;
-  void operator()(const GemmBlock& b) const {
-    for (int64_t r = b.row0; r < b.row1; ++r)
-      std::fill(c + r * ldc + b.col0, c + r * ldc + b.col1, T(0));
-  }
-};
-// Leaves a block of C as it is (accumulate).
-struct KeepBlock {
-  void operator()(const GemmBlock&) const {}
-};
-// C[r, j] = bias[j] (null bias: zero).
-template <typename T>
-struct ColumnBiasBlock {
-  T* c;
-  int64_t ldc;
-  const T* bias;
-  void operator()(const GemmBlock& b) const {
-    for (int64_t r = b.row0; r < b.row1; ++r) {
-      T* row = c + r * ldc;
-      if (bias == nullptr) {
-        std::fill(row + b.col0, row + b.col1, T(0));
-      } else {
-        std::copy(bias + b.col0, bias + b.col1, row + b.col0);
-      }
-    }
-  }
-};
-// C[r, j] = bias[r] (null bias: zero).
-template <typename T>
-struct RowBiasBlock {
-  T* c;
-  int64_t ldc;
-  const T* bias;
-  void operator()(const GemmBlock& b) const {
-    for (int64_t r = b.row0; r < b.row1; ++r)
-      std::fill(c + r * ldc + b.col0, c + r * ldc + b.col1,
-                bias ? bias[r] : T(0));
-  }
-};
-
-// Runs fn(part, parts) on `threads` threads (one parallel region), or
-// fn(0, 1) inline when threads <= 1.
-template <typename Fn>
-void RunParts(int threads, Fn&& fn) {
-  if (threads <= 1) {
-    fn(0, 1);
-    return;
-  }
-#pragma omp parallel num_threads(threads)
-  fn(omp_get_thread_num(), omp_get_num_threads());
-}
-
-// Threads to use for `work` scalar operations.
-inline int ThreadsFor(int64_t work) {
-  return Parallel(work) ? std::max(1, omp_get_max_threads()) : 1;
-}
+using gemm::ColumnBiasBlock;
+using gemm::GemmPart;
+using gemm::KeepBlock;
+using gemm::Parallel;
+using gemm::ReluBlock;
+using gemm::RowBiasBlock;
+using gemm::RunParts;
+using gemm::SplitRange;
+using gemm::ThreadsFor;
+using gemm::ZeroBlock;
 
 }  // namespace
-
-int KernelThreads() { return std::max(1, omp_get_max_threads()); }
-
-template <typename T>
-void Gemm(bool trans_a, bool trans_b, int64_t m, int64_t n, int64_t k,
-          const T* a, int64_t lda, const T* b, int64_t ldb, T* c, int64_t ldc,
-          bool accumulate) {
-  if (m <= 0 || n <= 0) return;
-  RunParts(ThreadsFor(m * n * k), [&](int part, int parts) {
-    if (accumulate) {
-      GemmPart(part, parts, trans_a, trans_b, m, n, k, a, lda, b, ldb, c, ldc,
-               KeepBlock());
-    } else {
-      GemmPart(part, parts, trans_a, trans_b, m, n, k, a, lda, b, ldb, c, ldc,
-               ZeroBlock<T>{c, ldc});
-    }
-  });
-}
-
-void SetMinParallelWork(int64_t work) { g_min_parallel_work.store(work); }
-int64_t MinParallelWork() { return g_min_parallel_work.load(); }
 
 // ---------------------------------------------------------------------------
 // Convolution
@@ -645,6 +380,20 @@ inline LrnSplit SplitLrn(int batch, int64_t spatial, bool parallel) {
   return split;
 }
 
+// Item `item` of the (sample, segment) work list: positions
+// [s0, s0 + len) of sample n's planes, whose first run starts at `offset`.
+struct LrnItem {
+  int64_t len;
+  int64_t offset;
+};
+inline LrnItem LrnItemAt(const LrnSplit& split, int item, int channels,
+                         int64_t spatial) {
+  const int n = item / split.segments;
+  const int64_t s0 = (item % split.segments) * split.segment;
+  return {std::min(spatial, s0 + split.segment) - s0,
+          static_cast<int64_t>(n) * channels * spatial + s0};
+}
+
 }  // namespace
 
 template <typename T>
@@ -661,10 +410,7 @@ void LrnForward(const T* input, int batch, int channels, int spatial,
   const int items = batch * split.segments;
 #pragma omp parallel for schedule(static) if (parallel)
   for (int item = 0; item < items; ++item) {
-    const int n = item / split.segments;
-    const int64_t s0 = (item % split.segments) * split.segment;
-    const int64_t len = std::min(S, s0 + split.segment) - s0;
-    const int64_t base = static_cast<int64_t>(n) * channels * S + s0;
+    const auto [len, base] = LrnItemAt(split, item, channels, S);
     const T* a = input + base;
     T* sc = scale + base;
     T* b = output + base;
@@ -707,10 +453,7 @@ void LrnBackward(const T* input, const T* output, const T* scale,
   const int items = batch * split.segments;
 #pragma omp parallel for schedule(static) num_threads(threads) if (parallel)
   for (int item = 0; item < items; ++item) {
-    const int n = item / split.segments;
-    const int64_t s0 = (item % split.segments) * split.segment;
-    const int64_t len = std::min(S, s0 + split.segment) - s0;
-    const int64_t off = static_cast<int64_t>(n) * channels * S + s0;
+    const auto [len, off] = LrnItemAt(split, item, channels, S);
     const T* a = input + off;
     const T* b = output + off;
     const T* sc = scale + off;
@@ -929,6 +672,40 @@ void DropoutBackwardTrain(const T* mask, const T* grad_y, int64_t size,
 // ---------------------------------------------------------------------------
 // Batch normalisation
 
+namespace {
+
+// Columns [c0, c0 + len) of a row-major [N, C] matrix.
+template <typename T>
+using ColumnBlock = Eigen::Map<RowMatrix<T>, 0, Eigen::OuterStride<>>;
+template <typename T>
+using ConstColumnBlock =
+    Eigen::Map<const RowMatrix<T>, 0, Eigen::OuterStride<>>;
+
+// fn(c0, len) on blocks of the `channels` columns of [N, C] matrices, one
+// block per thread (in multiples of 16, one AVX-512 register of floats).
+template <typename Fn>
+void ForChannelBlocks(int64_t work, int channels, Fn&& fn) {
+  RunParts(ThreadsFor(work), [&](int part, int parts) {
+    const auto [c0, c1] = SplitRange(channels, part, parts, 16);
+    if (c1 > c0) fn(c0, c1 - c0);
+  });
+}
+
+// One plane of `spatial` values of a channel:
+//   xhat = (x - mu) * inv_std,  y = gamma xhat + beta  (then max(y, 0)).
+template <typename T>
+inline void NormalizePlane(const T* x, int spatial, T mu, T inv_std, T gamma,
+                           T beta, bool relu, T* xhat, T* y) {
+  for (int s = 0; s < spatial; ++s) {
+    const T xh = (x[s] - mu) * inv_std;
+    xhat[s] = xh;
+    const T v = gamma * xh + beta;
+    y[s] = relu && !(v > T(0)) ? T(0) : v;
+  }
+}
+
+}  // namespace
+
 template <typename T>
 void BatchNormForwardTrain(const T* x, int batch, int channels, int spatial,
                            const T* gamma, const T* beta, double epsilon,
@@ -941,17 +718,11 @@ void BatchNormForwardTrain(const T* x, int batch, int channels, int spatial,
   if (spatial == 1) {
     // [N, C]: column statistics of a row-major matrix, vectorised over C;
     // threads take blocks of channels (columns).
-    RunParts(ThreadsFor(m * channels * 4), [&](int part, int parts) {
-      const auto [c0, c1] = SplitRange(channels, part, parts, 16);
-      const int64_t len = c1 - c0;
-      if (len <= 0) return;
-      using Block = Eigen::Map<RowMatrix<T>, 0, Eigen::OuterStride<>>;
-      using ConstBlock =
-          Eigen::Map<const RowMatrix<T>, 0, Eigen::OuterStride<>>;
+    ForChannelBlocks(m * channels * 4, channels, [&](int64_t c0, int64_t len) {
       const Eigen::OuterStride<> stride(channels);
-      ConstBlock X(x + c0, batch, len, stride);
-      Block Xh(xhat + c0, batch, len, stride);
-      Block Y(y + c0, batch, len, stride);
+      ConstColumnBlock<T> X(x + c0, batch, len, stride);
+      ColumnBlock<T> Xh(xhat + c0, batch, len, stride);
+      ColumnBlock<T> Y(y + c0, batch, len, stride);
       Eigen::Map<RowVec<T>> mu(mean + c0, len), is(inv_std + c0, len);
       mu = X.colwise().sum() / T(batch);
       Xh = X.rowwise() - mu;
@@ -1008,12 +779,8 @@ void BatchNormForwardTrain(const T* x, int batch, int channels, int spatial,
     const T gm = gamma ? gamma[c] : T(1), bt = gamma ? beta[c] : T(0);
     for (int n = 0; n < batch; ++n) {
       const int64_t off = (static_cast<int64_t>(n) * channels + c) * spatial;
-      for (int s = 0; s < spatial; ++s) {
-        const T xh = (x[off + s] - mu) * is;
-        xhat[off + s] = xh;
-        const T v = gm * xh + bt;
-        y[off + s] = relu && !(v > T(0)) ? T(0) : v;
-      }
+      NormalizePlane(x + off, spatial, mu, is, gm, bt, relu, xhat + off,
+                     y + off);
     }
   }
 }
@@ -1033,12 +800,7 @@ void BatchNormForwardInference(const T* x, int batch, int channels, int spatial,
     const T mu = running_mean[c], is = inv_std[c];
     const T gm = gamma ? gamma[c] : T(1), bt = gamma ? beta[c] : T(0);
     const int64_t off = row * spatial;
-    for (int s = 0; s < spatial; ++s) {
-      const T xh = (x[off + s] - mu) * is;
-      xhat[off + s] = xh;
-      const T v = gm * xh + bt;
-      y[off + s] = relu && !(v > T(0)) ? T(0) : v;
-    }
+    NormalizePlane(x + off, spatial, mu, is, gm, bt, relu, xhat + off, y + off);
   }
 }
 
@@ -1049,16 +811,10 @@ void BatchNormBackward(const T* grad_y, const T* xhat, const T* inv_std,
   const int64_t m = static_cast<int64_t>(batch) * spatial;
   if (spatial == 1) {
     // Threads take blocks of channels (columns of the [N, C] matrices).
-    RunParts(ThreadsFor(m * channels * 4), [&](int part, int parts) {
-      const auto [c0, c1] = SplitRange(channels, part, parts, 16);
-      const int64_t len = c1 - c0;
-      if (len <= 0) return;
-      using Block = Eigen::Map<RowMatrix<T>, 0, Eigen::OuterStride<>>;
-      using ConstBlock =
-          Eigen::Map<const RowMatrix<T>, 0, Eigen::OuterStride<>>;
+    ForChannelBlocks(m * channels * 4, channels, [&](int64_t c0, int64_t len) {
       const Eigen::OuterStride<> stride(channels);
-      ConstBlock dY(grad_y + c0, batch, len, stride);
-      ConstBlock Xh(xhat + c0, batch, len, stride);
+      ConstColumnBlock<T> dY(grad_y + c0, batch, len, stride);
+      ConstColumnBlock<T> Xh(xhat + c0, batch, len, stride);
       const RowVec<T> sum_dy = dY.colwise().sum();
       const RowVec<T> sum_dy_xhat =
           (dY.array() * Xh.array()).colwise().sum().matrix();
@@ -1068,7 +824,7 @@ void BatchNormBackward(const T* grad_y, const T* xhat, const T* inv_std,
       RowVec<T> scale = Eigen::Map<const RowVec<T>>(inv_std + c0, len);
       if (gamma)
         scale.array() *= Eigen::Map<const RowVec<T>>(gamma + c0, len).array();
-      Block dX(grad_x + c0, batch, len, stride);
+      ColumnBlock<T> dX(grad_x + c0, batch, len, stride);
       if (training) {
         // dx = scale / m (m dy - sum dy - xhat sum(dy xhat))
         const RowVec<T> mean_dy = sum_dy / T(m);
@@ -1204,8 +960,6 @@ double MeanSquaredError(const T* y, const T* target, int batch, int dim,
 // Instantiations
 
 #define POSEREG_INSTANTIATE_KERNELS(T)                                         \
-  template void Gemm<T>(bool, bool, int64_t, int64_t, int64_t, const T*,       \
-                        int64_t, const T*, int64_t, T*, int64_t, bool);        \
   template void Im2Col<T>(const T*, const ConvGeometry&, T*);                  \
   template void Col2Im<T>(const T*, const ConvGeometry&, T*);                  \
   template void ConvolutionForward<T>(const T*, const T*, const T*, int,       \
