@@ -1,8 +1,9 @@
-// Reads PASCAL3D+ 1.1 files (../shared/docs/pascal3d_conventions.md) with
-// matio: per-image records (`Annotations/<cls>_<source>/<id>.mat`, struct
-// `record`), combined record files (a cell or struct array of records, e.g.
-// voc12val_records.mat), CAD models (`CAD/<cls>.mat`, `CAD/<cls>/NN.off`),
-// image-set lists and the voc12val_easy_poses.csv pose table.
+// Reads PASCAL3D+ 1.1 annotations (../shared/docs/pascal3d_conventions.md)
+// through mat_file.h: per-image records
+// (`Annotations/<cls>_<source>/<id>.mat`, struct `record`), combined record
+// files (a cell or struct array of records, e.g. voc12val_records.mat),
+// image-set lists and the voc12val_easy_poses.csv pose table. CAD models
+// (`CAD/<cls>.mat`, `CAD/<cls>/NN.off`): cad_reader.h.
 //
 // Reading rules (the quirks of the real files):
 // - Numbers are read by value whatever their stored class: double, single,
@@ -28,35 +29,16 @@
 #ifndef POSEREG_SRC_DATA_PASCAL3D_READER_H_
 #define POSEREG_SRC_DATA_PASCAL3D_READER_H_
 
-#include <map>
 #include <string>
 #include <vector>
 
+// The readers of a PASCAL3D+ tree as one header: the CAD readers and
+// SkipCounter have their own files.
+#include "src/data/cad_reader.h"
 #include "src/data/pascal3d_types.h"
+#include "src/data/skip_counter.h"
 
 namespace posereg::data {
-
-// Counts what a reader or a filter left out or patched, by reason, keeping
-// the first few details ("file: what") for the report.
-class SkipCounter {
- public:
-  static constexpr size_t kMaxExamples = 10;
-
-  void Add(const std::string& reason, const std::string& detail = "");
-  void Merge(const SkipCounter& other);
-  int Count(const std::string& reason) const;
-  int Total() const;
-  bool empty() const { return counts_.empty(); }
-  const std::map<std::string, int>& counts() const { return counts_; }
-  // "reason: detail" for the first kMaxExamples additions.
-  const std::vector<std::string>& examples() const { return examples_; }
-  // One line per reason, "  <count>  <reason>", sorted by reason.
-  std::string Summary() const;
-
- private:
-  std::map<std::string, int> counts_;
-  std::vector<std::string> examples_;
-};
 
 // Reads the struct `record` of one annotation file. On success fills
 // *record (annotation_path = path, image_id = file stem; `source` is left
@@ -72,17 +54,6 @@ bool ReadRecordFile(const std::string& path, Record* record, std::string* error,
 bool ReadRecordsFile(const std::string& path, const std::string& variable,
                      std::vector<Record>* records, std::string* error,
                      SkipCounter* notes = nullptr);
-
-// CAD/<cls>.mat: the struct array named `class_name` with fields vertices
-// (N x 3) and faces (F x 3, one-based). Faces are checked to index existing
-// vertices and converted to zero-based.
-bool ReadCadMat(const std::string& path, const std::string& class_name,
-                std::vector<CadModel>* models, std::string* error);
-
-// CAD/<cls>/NN.off (zero-based indices in the file). Accepts comments (#),
-// the header glued to the counts ("OFF12 20 0"), and polygons with more than
-// three vertices (fan-triangulated).
-bool ReadCadOff(const std::string& path, CadModel* model, std::string* error);
 
 // An image-set list: the first whitespace-separated token of each non-empty
 // line (so VOC's "<id>  1" class lists work too).
