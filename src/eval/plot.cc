@@ -2,56 +2,22 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstdio>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+
+#include "src/eval/chart.h"
 
 namespace posereg::eval {
 namespace {
 
-const cv::Scalar kBlack(0, 0, 0);
+using chart::Fixed;
+using chart::kBlack;
+using chart::kFont;
+using chart::kWhite;
+using chart::PaletteColour;
+using chart::PutCentred;
+using chart::TextSize;
 const cv::Scalar kGrid(220, 220, 220);
-const cv::Scalar kWhite(255, 255, 255);
-constexpr int kFont = cv::FONT_HERSHEY_SIMPLEX;
-
-// Tableau-10 colours in BGR; repeated when there are more runs.
-cv::Scalar RunColour(size_t run) {
-  static const cv::Scalar kPalette[] = {
-      {180, 119, 31},  {14, 127, 255}, {44, 160, 44},   {40, 39, 214},
-      {189, 103, 148}, {75, 86, 140},  {194, 119, 227}, {127, 127, 127},
-      {34, 189, 188},  {207, 190, 23}};
-  return kPalette[run % (sizeof(kPalette) / sizeof(kPalette[0]))];
-}
-
-std::string Format(double value, int decimals) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.*f", decimals, value);
-  return buffer;
-}
-
-cv::Size TextSize(const std::string& text, double scale, int thickness) {
-  int baseline = 0;
-  return cv::getTextSize(text, kFont, scale, thickness, &baseline);
-}
-
-// Text centred horizontally on x with its baseline at y.
-void PutCentred(cv::Mat* image, const std::string& text, int x, int y,
-                double scale, int thickness, const cv::Scalar& colour) {
-  const cv::Size size = TextSize(text, scale, thickness);
-  cv::putText(*image, text, cv::Point(x - size.width / 2, y), kFont, scale,
-              colour, thickness, cv::LINE_AA);
-}
-
-// Smallest "nice" step (1, 2, 2.5, 5 times a power of ten) that splits
-// [0, max_value] into at most `max_ticks` intervals.
-double NiceStep(double max_value, int max_ticks) {
-  const double raw = max_value / max_ticks;
-  const double magnitude = std::pow(10.0, std::floor(std::log10(raw)));
-  for (double factor : {1.0, 2.0, 2.5, 5.0, 10.0}) {
-    if (factor * magnitude >= raw) return factor * magnitude;
-  }
-  return 10.0 * magnitude;
-}
 
 }  // namespace
 
@@ -83,7 +49,7 @@ cv::Mat DrawMedianErrorChart(const std::vector<NamedReport>& runs) {
     }
   }
   if (!(max_value > 0)) max_value = 1;
-  const double step = NiceStep(max_value, 8);
+  const double step = chart::NiceStep(max_value, 8);
   const double axis_max = step * std::ceil(max_value / step * 1.0001 + 0.15);
   auto y_of = [&](double value) {
     return top + plot_height -
@@ -96,29 +62,16 @@ cv::Mat DrawMedianErrorChart(const std::vector<NamedReport>& runs) {
 
   // Horizontal grid lines and y tick labels.
   const int plot_left = left, plot_right = width - right;
-  for (double tick = 0; tick <= axis_max + 1e-9; tick += step) {
+  for (double tick : chart::TickValues(axis_max, step)) {
     const int y = y_of(tick);
     cv::line(image, {plot_left, y}, {plot_right, y}, kGrid, 1);
-    const std::string label = Format(tick, step < 1 ? 1 : 0);
+    const std::string label = Fixed(tick, chart::StepDecimals(step));
     const cv::Size size = TextSize(label, 0.5, 1);
     cv::putText(image, label, {plot_left - 8 - size.width, y + size.height / 2},
                 kFont, 0.5, kBlack, 1, cv::LINE_AA);
   }
 
-  // Y axis label, drawn horizontally then rotated by 90 degrees.
-  {
-    const std::string label = "MedErr (degrees)";
-    const cv::Size size = TextSize(label, 0.6, 1);
-    cv::Mat text(size.height + 10, size.width + 4, CV_8UC3, kWhite);
-    cv::putText(text, label, {2, size.height + 3}, kFont, 0.6, kBlack, 1,
-                cv::LINE_AA);
-    cv::Mat rotated;
-    cv::rotate(text, rotated, cv::ROTATE_90_COUNTERCLOCKWISE);
-    const int y0 = top + plot_height / 2 - rotated.rows / 2;
-    if (y0 >= 0 && y0 + rotated.rows <= height) {
-      rotated.copyTo(image(cv::Rect(8, y0, rotated.cols, rotated.rows)));
-    }
-  }
+  chart::PutVertical(&image, "MedErr (degrees)", 8, top + plot_height / 2, 0.6);
 
   // Bars.
   const std::vector<std::string>& names = ShortCategoryNames();
@@ -150,9 +103,9 @@ cv::Mat DrawMedianErrorChart(const std::vector<NamedReport>& runs) {
       const int x0 = first_bar_x + static_cast<int>(r) * bar_width;
       const int y0 = y_of(value);
       cv::rectangle(image, {x0 + 1, y0}, {x0 + bar_width - 2, y_of(0)},
-                    RunColour(r), cv::FILLED);
+                    PaletteColour(r), cv::FILLED);
       if (show_values) {
-        PutCentred(&image, Format(value, 1), x0 + bar_width / 2, y0 - 4,
+        PutCentred(&image, Fixed(value, 1), x0 + bar_width / 2, y0 - 4,
                    num_runs == 1 ? 0.42 : 0.33, 1, kBlack);
       }
     }
@@ -173,11 +126,11 @@ cv::Mat DrawMedianErrorChart(const std::vector<NamedReport>& runs) {
   for (size_t r = 0; r < runs.size(); ++r) {
     const int x = plot_left + 10;
     cv::rectangle(image, {x, legend_y + 4}, {x + 26, legend_y + 18},
-                  RunColour(r), cv::FILLED);
+                  PaletteColour(r), cv::FILLED);
     std::string text = runs[r].name;
     if (std::isfinite(runs[r].report.mean_median_error_deg)) {
       text += "  (mean MedErr " +
-              Format(runs[r].report.mean_median_error_deg, 1) +
+              Fixed(runs[r].report.mean_median_error_deg, 1) +
               (runs[r].report.AllCategoriesPresent() ? "" : "*") + ")";
     }
     cv::putText(image, text, {x + 36, legend_y + 17}, kFont, 0.55, kBlack, 1,
