@@ -25,9 +25,11 @@
 #include "src/eval/line_chart.h"
 #include "src/features/feature_cache.h"
 #include "src/so3/distance.h"
+#include "src/train/fit_log.h"
 #include "src/train/head_fitter.h"
 #include "src/train/solver_comparison.h"
 #include "src/util/atomic_file.h"
+#include "src/util/csv.h"
 
 DEFINE_string(solvers, "ceres_lbfgs,ceres_lm,adam,sgd,ceres_ncg,ceres_bfgs",
               "Comma-separated variants: ceres_lbfgs, ceres_lm, adam, sgd, and "
@@ -75,11 +77,6 @@ std::vector<std::string> Split(const std::string& text, char separator) {
     if (!item.empty()) items.push_back(item);
   }
   return items;
-}
-
-std::string NoCommas(std::string text) {
-  std::replace(text.begin(), text.end(), ',', ';');
-  return text;
 }
 
 std::string LastLines(const std::string& path, int lines) {
@@ -203,10 +200,9 @@ int RunCompare(int argc, char** argv) {
     if (!util::MakeDirectories(FLAGS_out, &error))
       return Fail("compare: " + error);
     std::vector<train::SolverSummary> summaries;
-    std::ostringstream all_rows;
-    all_rows << "variant,class,solver,stage,iteration,wall_seconds,train_cost,"
-                "val_mederr_deg,"
-                "gradient_evaluations\n";
+    std::vector<std::string> iteration_columns = train::FitLogColumns();
+    iteration_columns.insert(iteration_columns.begin(), "variant");
+    util::CsvTable all_rows(iteration_columns);
     for (size_t k = 0; k < variants.size(); ++k) {
       const Variant& v = variants[k];
       train::SolverSummary s;
@@ -259,13 +255,9 @@ int RunCompare(int argc, char** argv) {
       std::map<std::string, const train::IterationRecord*> last;
       for (const train::IterationRecord& r : records) {
         last[r.class_name] = &r;
-        char row[512];
-        std::snprintf(row, sizeof(row), "%s,%s,%s,%s,%d,%.4f,%.9g,%.6f,%lld\n",
-                      v.name.c_str(), r.class_name.c_str(), r.solver.c_str(),
-                      r.stage.c_str(), r.iteration, r.wall_seconds,
-                      r.train_cost, r.val_mederr_deg,
-                      static_cast<long long>(r.gradient_evaluations));
-        all_rows << row;
+        std::vector<std::string> fields = train::FitLogFields(r);
+        fields.insert(fields.begin(), v.name);
+        all_rows.AddRow(fields);
       }
       for (const auto& [name, r] : last) {
         s.seconds += r->wall_seconds;
@@ -276,7 +268,6 @@ int RunCompare(int argc, char** argv) {
           ", %.2f s, final MedErr %.2f deg, Acc@pi/6 %.3f, peak %.0f MB\n",
           s.seconds, s.final_mederr_deg, s.final_acc_pi6, s.peak_memory_mb);
       std::fflush(stdout);
-      s.status = NoCommas(s.status);
       summaries.push_back(s);
     }
     train::FillTimeToBest(&summaries);
@@ -292,8 +283,7 @@ int RunCompare(int argc, char** argv) {
             s.curve.seconds[i] > 0
                 ? s.curve.seconds[i]
                 : (s.curve.seconds.size() > 1 ? s.curve.seconds[1] / 2 : 1e-3);
-        line.x.push_back(t);
-        line.y.push_back(s.curve.mederr_deg[i]);
+        line.Add(t, s.curve.mederr_deg[i]);
       }
       series.push_back(line);
     }
@@ -307,15 +297,13 @@ int RunCompare(int argc, char** argv) {
         !util::WriteFileAtomically(FLAGS_out + "/curves.png",
                                    std::string(png.begin(), png.end()),
                                    &error) ||
-        !WriteText(FLAGS_out + "/iterations.csv", all_rows.str(), &error)) {
+        !WriteText(FLAGS_out + "/iterations.csv", all_rows.text(), &error)) {
       return Fail("compare: " + error);
     }
-    std::vector<train::SolverSummary> for_csv = summaries;
-    for (auto& s : for_csv) s.status = NoCommas(s.status);
     const std::string markdown = train::ComparisonMarkdown(summaries);
     if (!WriteText(FLAGS_out + "/comparison.md", markdown, &error) ||
-        !WriteText(FLAGS_out + "/comparison.csv", train::ComparisonCsv(for_csv),
-                   &error)) {
+        !WriteText(FLAGS_out + "/comparison.csv",
+                   train::ComparisonCsv(summaries), &error)) {
       return Fail("compare: " + error);
     }
     std::cout << "\n"

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "src/data/pascal3d_types.h"
+#include "src/util/csv.h"
 
 namespace posereg::eval {
 namespace {
@@ -13,9 +14,7 @@ namespace {
 enum class Metric { kMedErr, kAccuracy };
 
 std::string Format(double value, int decimals) {
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), "%.*f", decimals, value);
-  return buffer;
+  return util::StrFormat("%.*f", decimals, value);
 }
 
 // The value of one table cell: category c (0..11) or the mean (c == 12);
@@ -29,17 +28,6 @@ double Cell(const EvalReport& report, Metric metric, int c) {
   if (!category.has_value()) return std::nan("");
   return metric == Metric::kMedErr ? category->median_error_deg
                                    : category->accuracy;
-}
-
-// A CSV cell may not contain commas or quotes unescaped (RFC 4180).
-std::string CsvQuote(const std::string& s) {
-  if (s.find_first_of(",\"\n\r") == std::string::npos) return s;
-  std::string out = "\"";
-  for (char c : s) {
-    if (c == '"') out += '"';
-    out += c;
-  }
-  return out + "\"";
 }
 
 // Markdown cells may not contain '|'.
@@ -107,23 +95,22 @@ std::string ResultsMarkdown(const std::vector<NamedReport>& runs) {
 }
 
 std::string ResultsCsv(const std::vector<NamedReport>& runs) {
-  std::ostringstream out;
-  out << "metric,run";
-  for (const char* name : data::Pascal3dClasses()) out << "," << name;
-  out << ",mean\n";
+  std::vector<std::string> columns = {"metric", "run"};
+  for (const char* name : data::Pascal3dClasses()) columns.push_back(name);
+  columns.push_back("mean");
+  util::CsvTable table(columns);
   for (Metric metric : {Metric::kMedErr, Metric::kAccuracy}) {
     for (const NamedReport& run : runs) {
-      out << (metric == Metric::kMedErr ? "MedErr" : "Acc@pi/6") << ","
-          << CsvQuote(run.name);
+      std::vector<std::string> fields = {
+          metric == Metric::kMedErr ? "MedErr" : "Acc@pi/6", run.name};
       for (int c = 0; c <= kNumCategories; ++c) {
         const double value = Cell(run.report, metric, c);
-        out << ",";
-        if (!std::isnan(value)) out << Format(value, 6);
+        fields.push_back(std::isnan(value) ? "" : Format(value, 6));
       }
-      out << "\n";
+      table.AddRow(fields);
     }
   }
-  return out.str();
+  return table.text();
 }
 
 std::string ResultsJson(const std::vector<NamedReport>& runs) {

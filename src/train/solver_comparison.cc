@@ -2,75 +2,21 @@
 
 #include <algorithm>
 #include <cstdio>
-#include <fstream>
 #include <limits>
 #include <map>
 #include <sstream>
 #include <stdexcept>
 
+#include "src/util/csv.h"
+
 namespace posereg::train {
 namespace {
 
-std::vector<std::string> SplitCsvLine(const std::string& line) {
-  std::vector<std::string> fields;
-  std::stringstream ss(line);
-  std::string field;
-  while (std::getline(ss, field, ',')) fields.push_back(field);
-  if (!line.empty() && line.back() == ',') fields.emplace_back();
-  return fields;
-}
-
-double ParseNumber(const std::string& text, const std::string& where) {
-  char* end = nullptr;
-  const double value = std::strtod(text.c_str(), &end);
-  if (text.empty() || *end != '\0') {
-    throw std::runtime_error(where + ": '" + text + "' is not a number");
-  }
-  return value;
-}
-
 std::string FormatOrDash(double value, const char* format, bool present) {
-  if (!present) return "-";
-  char buffer[64];
-  std::snprintf(buffer, sizeof(buffer), format, value);
-  return buffer;
+  return present ? util::StrFormat(format, value) : "-";
 }
 
 }  // namespace
-
-std::vector<IterationRecord> ReadFitLog(const std::string& path) {
-  std::ifstream in(path);
-  if (!in) throw std::runtime_error("cannot read fit log " + path);
-  std::string line;
-  if (!std::getline(in, line) ||
-      line !=
-          "class,solver,stage,iteration,wall_seconds,train_cost,val_mederr_deg,"
-          "gradient_evaluations") {
-    throw std::runtime_error(path + ": line 1: not a posereg fit log header");
-  }
-  std::vector<IterationRecord> records;
-  for (int number = 2; std::getline(in, line); ++number) {
-    if (line.empty()) continue;
-    const std::string where = path + ": line " + std::to_string(number);
-    const std::vector<std::string> f = SplitCsvLine(line);
-    if (f.size() != 8) {
-      throw std::runtime_error(where + ": " + std::to_string(f.size()) +
-                               " fields, expected 8");
-    }
-    IterationRecord r;
-    r.class_name = f[0];
-    r.solver = f[1];
-    r.stage = f[2];
-    r.iteration = static_cast<int>(ParseNumber(f[3], where + ": iteration"));
-    r.wall_seconds = ParseNumber(f[4], where + ": wall_seconds");
-    r.train_cost = ParseNumber(f[5], where + ": train_cost");
-    r.val_mederr_deg = ParseNumber(f[6], where + ": val_mederr_deg");
-    r.gradient_evaluations = static_cast<int64_t>(
-        ParseNumber(f[7], where + ": gradient_evaluations"));
-    records.push_back(r);
-  }
-  return records;
-}
 
 Curve MeanValidationCurve(const std::vector<IterationRecord>& records) {
   // Per class, its rows in time order.
@@ -154,20 +100,20 @@ std::string ComparisonMarkdown(const std::vector<SolverSummary>& summaries) {
 }
 
 std::string ComparisonCsv(const std::vector<SolverSummary>& summaries) {
-  std::ostringstream out;
-  out << "solver,status,final_mederr_deg,final_acc_pi6,start_mederr_deg,"
-         "seconds_to_within_1deg_of_best,training_seconds,gradient_evaluations,"
-         "peak_memory_mb\n";
+  util::CsvTable table({"solver", "status", "final_mederr_deg", "final_acc_pi6",
+                        "start_mederr_deg", "seconds_to_within_1deg_of_best",
+                        "training_seconds", "gradient_evaluations",
+                        "peak_memory_mb"});
   for (const SolverSummary& s : summaries) {
-    char buffer[512];
-    std::snprintf(
-        buffer, sizeof(buffer), "%s,%s,%.6f,%.6f,%.6f,%.4f,%.4f,%lld,%.1f\n",
-        s.name.c_str(), s.status.c_str(), s.final_mederr_deg, s.final_acc_pi6,
-        s.start_mederr_deg, s.seconds_to_within_1deg, s.seconds,
-        static_cast<long long>(s.gradient_evaluations), s.peak_memory_mb);
-    out << buffer;
+    table.AddRow({s.name, s.status, util::StrFormat("%.6f", s.final_mederr_deg),
+                  util::StrFormat("%.6f", s.final_acc_pi6),
+                  util::StrFormat("%.6f", s.start_mederr_deg),
+                  util::StrFormat("%.4f", s.seconds_to_within_1deg),
+                  util::StrFormat("%.4f", s.seconds),
+                  std::to_string(s.gradient_evaluations),
+                  util::StrFormat("%.1f", s.peak_memory_mb)});
   }
-  return out.str();
+  return table.text();
 }
 
 }  // namespace posereg::train

@@ -16,15 +16,10 @@
 #include <string>
 #include <vector>
 
+#include "src/train/fit_log.h"  // ReadFitLog
 #include "src/train/head_fitter.h"
 
 namespace posereg::train {
-
-// Reads the per-iteration CSV FitAllHeads writes (header class, solver,
-// stage, iteration, wall_seconds, train_cost, val_mederr_deg,
-// gradient_evaluations). Throws std::runtime_error naming the file and line
-// on a malformed row.
-std::vector<IterationRecord> ReadFitLog(const std::string& path);
 
 struct Curve {
   std::vector<double> seconds;
@@ -56,7 +51,7 @@ struct SolverSummary {
 // final_mederr_deg among the ones that ran.
 void FillTimeToBest(std::vector<SolverSummary>* summaries);
 
-// The table as Markdown and as CSV.
+// The table as Markdown and as CSV (statuses quoted as RFC 4180 needs).
 std::string ComparisonMarkdown(const std::vector<SolverSummary>& summaries);
 std::string ComparisonCsv(const std::vector<SolverSummary>& summaries);
 
