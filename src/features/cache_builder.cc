@@ -8,25 +8,23 @@
 
 #include <algorithm>
 #include <chrono>
-#include <condition_variable>
 #include <cstdio>
 #include <cstring>
-#include <deque>
 #include <filesystem>
 #include <fstream>
 #include <map>
 #include <memory>
-#include <mutex>
 #include <opencv2/core.hpp>
 #include <set>
 #include <sstream>
-#include <thread>
+#include <tuple>
 
 #include "network/model_file.h"
 #include "network/network.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
 #include "src/util/openmp_wait_policy.h"
+#include "src/util/pipeline.h"
 #include "src/util/progress.h"
 
 namespace posereg::features {
@@ -61,48 +59,6 @@ class ThreadCpuTimer {
  private:
   double* total_;
   double start_;
-};
-
-// A bounded blocking FIFO of pointers. Push blocks while full, Pop while
-// empty; Close wakes everyone: Push then fails, Pop drains what is left and
-// then fails.
-template <typename T>
-class BlockingQueue {
- public:
-  explicit BlockingQueue(size_t capacity) : capacity_(capacity) {}
-
-  bool Push(T item) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    not_full_.wait(lock, [&] { return closed_ || items_.size() < capacity_; });
-    if (closed_) return false;
-    items_.push_back(item);
-    not_empty_.notify_one();
-    return true;
-  }
-
-  bool Pop(T* item) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    not_empty_.wait(lock, [&] { return closed_ || !items_.empty(); });
-    if (items_.empty()) return false;
-    *item = items_.front();
-    items_.pop_front();
-    not_full_.notify_one();
-    return true;
-  }
-
-  void Close() {
-    std::lock_guard<std::mutex> lock(mutex_);
-    closed_ = true;
-    not_full_.notify_all();
-    not_empty_.notify_all();
-  }
-
- private:
-  const size_t capacity_;
-  std::mutex mutex_;
-  std::condition_variable not_full_, not_empty_;
-  std::deque<T> items_;
-  bool closed_ = false;
 };
 
 // One batch of network inputs with their labels; allocated once, recycled.
@@ -547,316 +503,337 @@ nlohmann::json CacheBuildReport::ToJson() const {
 
 // ------------------------------------------------------------------ build
 
-bool BuildFeatureCache(const CacheBuildOptions& options,
-                       CacheBuildReport* report, std::string* error) {
-  const Clock::time_point setup_start = Clock::now();
-  *report = CacheBuildReport();
-  report->out = options.out;
-  report->omp_wait_policy = util::OpenMpWaitPolicy();
-  const std::string problem = options.Check();
-  if (!problem.empty()) {
-    *error = problem;
-    return false;
-  }
+namespace {
 
-  // Dataset and objects.
-  data::DatasetOptions dataset_options;
-  for (int id : options.class_ids)
-    dataset_options.classes.push_back(data::Pascal3dClasses()[id]);
-  data::Dataset dataset;
-  if (!data::LoadDataset(options.dataset, dataset_options, &dataset, error))
-    return false;
-  data::SampleFilter filter;
-  data::SampleFilterByName(options.filter, &filter);
-  if (!options.split.empty()) filter.splits = {options.split};
-  filter.class_ids = options.class_ids;
-  std::vector<data::ObjectSample> objects;
-  data::SkipCounter filtered;
-  if (!data::ListSamples(dataset, filter, &objects, error, &filtered,
-                         /*drop_missing_splits=*/options.split.empty())) {
-    *error = options.dataset + ": " + *error;
-    return false;
-  }
-  report->filtered = FromSkipCounter(filtered);
-  if (objects.empty()) {
-    *error = options.dataset + ": split '" +
-             (options.split.empty() ? "(default)" : options.split) +
-             "' with --filter=" + options.filter + " has no objects" +
-             (filtered.empty()
-                  ? ""
-                  : " (left out: " + std::to_string(filtered.Total()) + ")");
-    return false;
-  }
-  if (objects.size() > static_cast<size_t>(INT32_MAX)) {
-    *error =
-        options.dataset + ": more objects than /source_index (int32) can hold";
-    return false;
-  }
-  report->objects_total = static_cast<int64_t>(objects.size());
-  const std::pair<int64_t, int64_t> shard_range = ShardRange(
-      report->objects_total, options.shard_index, options.num_shards);
-  const int64_t shard_begin = shard_range.first, shard_end = shard_range.second;
-  report->shard_begin = shard_begin;
-  report->objects = shard_end - shard_begin;
-  if (report->objects == 0) {
-    *error = "--shard_index=" + std::to_string(options.shard_index) + " of " +
-             std::to_string(options.num_shards) +
-             " has no objects (the split has " +
-             std::to_string(report->objects_total) + "): use fewer shards";
-    return false;
-  }
+// One run of BuildFeatureCache. Its steps, in order, are the methods below
+// Build(); what they share (the objects, the model, the identity, the
+// writer, the resume position) are the members.
+class CacheRun {
+ public:
+  CacheRun(const CacheBuildOptions& options, CacheBuildReport* report)
+      : options_(options),
+        report_(report),
+        partial_(FeatureCacheWriter::PartialPath(options.out)),
+        batch_size_(options.batch_size) {}
 
-  // Model and layer.
-  ModelInfo model;
-  if (!LoadFeatureModel(options, &model, error)) return false;
-  SamplingOptions sampling = options.sampling;
-  sampling.crop.output_size = model.input_size;
-  if (sampling.crop.border == augment::BorderMode::kConstant ||
-      sampling.crop.resize == augment::ResizeMode::kKeepAspectPad) {
-    // Fill with the model's mean (BGR order), so fills are 0 at the input.
-    const auto& mean = model.preprocessing.mean;
-    if (mean.size() == 3) {
-      const bool rgb = model.preprocessing.channel_order == "RGB";
-      sampling.crop.border_value = rgb ? cv::Scalar(mean[2], mean[1], mean[0])
-                                       : cv::Scalar(mean[0], mean[1], mean[2]);
+  bool Build(std::string* error) {
+    const Clock::time_point setup_start = Clock::now();
+    *report_ = CacheBuildReport();
+    report_->out = options_.out;
+    report_->omp_wait_policy = util::OpenMpWaitPolicy();
+    const std::string problem = options_.Check();
+    if (!problem.empty()) {
+      *error = problem;
+      return false;
     }
+    if (!ListObjects(error) || !LoadModel(error) || !LoadCad(error) ||
+        !MakeIdentity(error)) {
+      return false;
+    }
+    bool complete = false;
+    if (!CheckFinishedOutput(&complete, error)) return false;
+    if (complete) {
+      report_->setup_seconds = SecondsSince(setup_start);
+      return true;
+    }
+    if (!OpenWriter(error) || !FindResumePosition(error)) return false;
+    bool finished = false;
+    if (!RunPipeline(setup_start, &finished, error)) return false;
+    return Finish(finished, error);
   }
-  report->input_size = model.input_size;
-  report->feature_dim = model.feature_dim;
+
+ private:
+  // The dataset's objects of the split and filter, and this shard's range.
+  bool ListObjects(std::string* error) {
+    data::DatasetOptions dataset_options;
+    for (int id : options_.class_ids)
+      dataset_options.classes.push_back(data::Pascal3dClasses()[id]);
+    if (!data::LoadDataset(options_.dataset, dataset_options, &dataset_, error))
+      return false;
+    data::SampleFilter filter;
+    data::SampleFilterByName(options_.filter, &filter);
+    if (!options_.split.empty()) filter.splits = {options_.split};
+    filter.class_ids = options_.class_ids;
+    data::SkipCounter filtered;
+    if (!data::ListSamples(dataset_, filter, &objects_, error, &filtered,
+                           /*drop_missing_splits=*/options_.split.empty())) {
+      *error = options_.dataset + ": " + *error;
+      return false;
+    }
+    report_->filtered = FromSkipCounter(filtered);
+    if (objects_.empty()) {
+      *error = options_.dataset + ": split '" +
+               (options_.split.empty() ? "(default)" : options_.split) +
+               "' with --filter=" + options_.filter + " has no objects" +
+               (filtered.empty()
+                    ? ""
+                    : " (left out: " + std::to_string(filtered.Total()) + ")");
+      return false;
+    }
+    if (objects_.size() > static_cast<size_t>(INT32_MAX)) {
+      *error = options_.dataset +
+               ": more objects than /source_index (int32) can hold";
+      return false;
+    }
+    report_->objects_total = static_cast<int64_t>(objects_.size());
+    std::tie(shard_begin_, shard_end_) = ShardRange(
+        report_->objects_total, options_.shard_index, options_.num_shards);
+    report_->shard_begin = shard_begin_;
+    report_->objects = shard_end_ - shard_begin_;
+    if (report_->objects == 0) {
+      *error = "--shard_index=" + std::to_string(options_.shard_index) +
+               " of " + std::to_string(options_.num_shards) +
+               " has no objects (the split has " +
+               std::to_string(report_->objects_total) + "): use fewer shards";
+      return false;
+    }
+    return true;
+  }
+
+  // The network to the layer, and the sampling at its input size.
+  bool LoadModel(std::string* error) {
+    if (!LoadFeatureModel(options_, &model_, error)) return false;
+    sampling_ = options_.sampling;
+    sampling_.crop.output_size = model_.input_size;
+    if (sampling_.crop.border == augment::BorderMode::kConstant ||
+        sampling_.crop.resize == augment::ResizeMode::kKeepAspectPad) {
+      // Fill with the model's mean (BGR order), so fills are 0 at the input.
+      const auto& mean = model_.preprocessing.mean;
+      if (mean.size() == 3) {
+        const bool rgb = model_.preprocessing.channel_order == "RGB";
+        sampling_.crop.border_value =
+            rgb ? cv::Scalar(mean[2], mean[1], mean[0])
+                : cv::Scalar(mean[0], mean[1], mean[2]);
+      }
+    }
+    report_->input_size = model_.input_size;
+    report_->feature_dim = model_.feature_dim;
+    return true;
+  }
 
   // CAD models for the azimuth homographies, read here (not in the
   // producer thread) so that a missing CAD file is an error up front.
-  CadLibrary cad(dataset.root);
-  if (sampling.HasAzimuthShifts()) {
+  bool LoadCad(std::string* error) {
+    cad_ = std::make_unique<CadLibrary>(dataset_.root);
+    if (!sampling_.HasAzimuthShifts()) return true;
     std::set<int> classes;
-    for (int64_t i = shard_begin; i < shard_end; ++i)
-      classes.insert(objects[i].class_id);
+    for (int64_t i = shard_begin_; i < shard_end_; ++i)
+      classes.insert(objects_[i].class_id);
     for (int c : classes) {
-      if (!cad.LoadClass(c, error)) {
+      if (!cad_->LoadClass(c, error)) {
         *error +=
             " (azimuth jitter needs the CAD models; use a grid without azimuth "
             "shifts, e.g. --jitter=azimuth=0, to cache without them)";
         return false;
       }
     }
+    return true;
   }
 
-  // Identity of this run.
-  RunIdentity identity;
-  CacheMetadata& metadata = identity.metadata;
-  metadata.model = Basename(options.model);
-  metadata.layer = options.layer;
-  metadata.input_size = model.input_size;
-  metadata.augmentation = sampling.ToJson().dump();
-  for (const char* name : data::Pascal3dClasses())
-    metadata.class_names.push_back(name);
-  metadata.feature_dim = model.feature_dim;
-  metadata.float16 = options.float16;
-  identity.strings["split"] =
-      options.split.empty() ? "(filter default)" : options.split;
-  identity.strings["filter"] = options.filter;
-  identity.strings["classes"] = ClassList(options.class_ids);
-  identity.strings["model_fingerprint"] = FileFingerprint(options.model, error);
-  if (identity.strings["model_fingerprint"].empty()) return false;
-  identity.strings["objects_fingerprint"] = ObjectsFingerprint(objects);
-  identity.integers["shard_index"] = options.shard_index;
-  identity.integers["num_shards"] = options.num_shards;
-  identity.integers["objects_total"] = report->objects_total;
+  bool MakeIdentity(std::string* error) {
+    CacheMetadata& metadata = identity_.metadata;
+    metadata.model = Basename(options_.model);
+    metadata.layer = options_.layer;
+    metadata.input_size = model_.input_size;
+    metadata.augmentation = sampling_.ToJson().dump();
+    for (const char* name : data::Pascal3dClasses())
+      metadata.class_names.push_back(name);
+    metadata.feature_dim = model_.feature_dim;
+    metadata.float16 = options_.float16;
+    identity_.strings["split"] =
+        options_.split.empty() ? "(filter default)" : options_.split;
+    identity_.strings["filter"] = options_.filter;
+    identity_.strings["classes"] = ClassList(options_.class_ids);
+    identity_.strings["model_fingerprint"] =
+        FileFingerprint(options_.model, error);
+    if (identity_.strings["model_fingerprint"].empty()) return false;
+    identity_.strings["objects_fingerprint"] = ObjectsFingerprint(objects_);
+    identity_.integers["shard_index"] = options_.shard_index;
+    identity_.integers["num_shards"] = options_.num_shards;
+    identity_.integers["objects_total"] = report_->objects_total;
+    return true;
+  }
 
-  // Output state: finished, partial (resume), or new.
-  const std::string partial = FeatureCacheWriter::PartialPath(options.out);
-  try {
-    if (util::FileExists(options.out)) {
-      util::HdfFile file(options.out, util::HdfFile::Mode::kRead);
+  // *complete when options.out is a finished cache of this run (the report
+  // then says so); an error when it is one of another run.
+  bool CheckFinishedOutput(bool* complete, std::string* error) {
+    *complete = false;
+    try {
+      if (!util::FileExists(options_.out)) return true;
+      util::HdfFile file(options_.out, util::HdfFile::Mode::kRead);
       const RunIdentity stored =
-          ReadIdentity(file, ReadCacheMetadata(options.out),
+          ReadIdentity(file, ReadCacheMetadata(options_.out),
                        IdentityStringKeys(), IdentityIntegerKeys());
-      const std::string diff = CompareIdentity(stored, identity);
+      const std::string diff = CompareIdentity(stored, identity_);
       if (!diff.empty()) {
-        *error = options.out + ": exists from a run with other settings (" +
+        *error = options_.out + ": exists from a run with other settings (" +
                  diff + "); delete it or choose another --out";
         return false;
       }
-      report->outcome = BuildOutcome::kAlreadyComplete;
-      report->rows = file.GetIntAttribute("/", "num_samples");
-      report->resumed_rows = report->rows;
-      ReadCountsAttribute(file, "skipped", &report->skipped);
-      ReadCountsAttribute(file, "notes", &report->notes);
-      report->setup_seconds = SecondsSince(setup_start);
+      report_->outcome = BuildOutcome::kAlreadyComplete;
+      report_->rows = file.GetIntAttribute("/", "num_samples");
+      report_->resumed_rows = report_->rows;
+      ReadCountsAttribute(file, "skipped", &report_->skipped);
+      ReadCountsAttribute(file, "notes", &report_->notes);
+      *complete = true;
       return true;
-    }
-  } catch (const std::exception& e) {
-    *error = options.out + ": exists but is not a readable feature cache (" +
-             e.what() + "); delete it or choose another --out";
-    return false;
-  }
-  std::unique_ptr<FeatureCacheWriter> writer;
-  int batch_size = options.batch_size;
-  if (util::FileExists(partial)) {
-    std::string unreadable;
-    try {
-      util::HdfFile file(partial, util::HdfFile::Mode::kRead);
-      const RunIdentity stored =
-          ReadIdentity(file, ReadCacheMetadata(partial), IdentityStringKeys(),
-                       IdentityIntegerKeys());
-      const std::string diff = CompareIdentity(stored, identity);
-      if (!diff.empty()) {
-        *error = partial + ": partial cache from a run with other settings (" +
-                 diff + "); delete it to start afresh";
-        return false;
-      }
-      if (file.HasAttribute("/", "batch_size")) {
-        batch_size = static_cast<int>(file.GetIntAttribute("/", "batch_size"));
-      }
-      if (!ReadCountsAttribute(file, "skipped", &report->skipped) ||
-          !ReadCountsAttribute(file, "notes", &report->notes)) {
-        unreadable = "bad skipped/notes attribute";
-      }
     } catch (const std::exception& e) {
-      unreadable = e.what();
+      *error = options_.out + ": exists but is not a readable feature cache (" +
+               e.what() + "); delete it or choose another --out";
+      return false;
     }
-    if (!unreadable.empty()) {
-      std::fprintf(stderr,
-                   "posereg cache: %s is unreadable (%s); starting afresh\n",
-                   partial.c_str(), unreadable.c_str());
-      std::remove(partial.c_str());
-      report->skipped = ReasonCounts();
-      report->notes = ReasonCounts();
-      batch_size = options.batch_size;
-    } else {
-      if (batch_size != options.batch_size && options.show_progress) {
-        std::fprintf(
-            stderr,
-            "posereg cache: resuming with the interrupted run's batch size %d "
-            "(--batch_size=%d ignored: batches must keep their composition)\n",
-            batch_size, options.batch_size);
-      }
+  }
+
+  // The writer: the partial file of this run resumed (with its batch size:
+  // batches must keep their composition), or a new one. An unreadable
+  // partial file is replaced; one of another run is an error.
+  bool OpenWriter(std::string* error) {
+    if (util::FileExists(partial_)) {
+      std::string unreadable;
       try {
-        writer = FeatureCacheWriter::Resume(options.out, metadata);
+        util::HdfFile file(partial_, util::HdfFile::Mode::kRead);
+        const RunIdentity stored =
+            ReadIdentity(file, ReadCacheMetadata(partial_),
+                         IdentityStringKeys(), IdentityIntegerKeys());
+        const std::string diff = CompareIdentity(stored, identity_);
+        if (!diff.empty()) {
+          *error = partial_ +
+                   ": partial cache from a run with other settings (" + diff +
+                   "); delete it to start afresh";
+          return false;
+        }
+        if (file.HasAttribute("/", "batch_size")) {
+          batch_size_ =
+              static_cast<int>(file.GetIntAttribute("/", "batch_size"));
+        }
+        if (!ReadCountsAttribute(file, "skipped", &report_->skipped) ||
+            !ReadCountsAttribute(file, "notes", &report_->notes)) {
+          unreadable = "bad skipped/notes attribute";
+        }
       } catch (const std::exception& e) {
-        *error = e.what();
-        return false;
+        unreadable = e.what();
+      }
+      if (!unreadable.empty()) {
+        std::fprintf(stderr,
+                     "posereg cache: %s is unreadable (%s); starting afresh\n",
+                     partial_.c_str(), unreadable.c_str());
+        std::remove(partial_.c_str());
+        report_->skipped = ReasonCounts();
+        report_->notes = ReasonCounts();
+        batch_size_ = options_.batch_size;
+      } else {
+        if (batch_size_ != options_.batch_size && options_.show_progress) {
+          std::fprintf(stderr,
+                       "posereg cache: resuming with the interrupted run's "
+                       "batch size %d (--batch_size=%d ignored: batches must "
+                       "keep their composition)\n",
+                       batch_size_, options_.batch_size);
+        }
+        try {
+          writer_ =
+              FeatureCacheWriter::Resume(options_.out, identity_.metadata);
+        } catch (const std::exception& e) {
+          *error = e.what();
+          return false;
+        }
       }
     }
-  }
-  if (batch_size < 1) {
-    *error = partial + ": batch_size attribute " + std::to_string(batch_size) +
-             " is invalid";
-    return false;
-  }
-  report->batch_size = batch_size;
-  try {
-    if (!writer) {
-      const fs::path parent = fs::path(options.out).parent_path();
+    if (batch_size_ < 1) {
+      *error = partial_ + ": batch_size attribute " +
+               std::to_string(batch_size_) + " is invalid";
+      return false;
+    }
+    report_->batch_size = batch_size_;
+    if (writer_) return true;
+    try {
+      const fs::path parent = fs::path(options_.out).parent_path();
       if (!parent.empty() && !util::MakeDirectories(parent.string(), error))
         return false;
       const int64_t chunk_rows =
-          options.chunk_rows > 0
-              ? options.chunk_rows
-              : DefaultChunkRows(model.feature_dim, options.float16);
-      writer = FeatureCacheWriter::Create(options.out, metadata, chunk_rows);
-      util::HdfFile& file = writer->file();
-      WriteIdentity(file, identity);
+          options_.chunk_rows > 0
+              ? options_.chunk_rows
+              : DefaultChunkRows(model_.feature_dim, options_.float16);
+      writer_ = FeatureCacheWriter::Create(options_.out, identity_.metadata,
+                                           chunk_rows);
+      util::HdfFile& file = writer_->file();
+      WriteIdentity(file, identity_);
       file.SetAttribute("/", "generator", std::string("posereg cache"));
-      file.SetAttribute("/", "dataset", AbsolutePath(options.dataset));
-      file.SetAttribute("/", "model_path", AbsolutePath(options.model));
-      file.SetAttribute("/", "batch_size", int64_t{batch_size});
-      file.SetAttribute("/", "shard_begin", shard_begin);
-      file.SetAttribute("/", "shard_objects", report->objects);
-      file.SetAttribute("/", "filtered", report->filtered.ToJson().dump());
-      WriteCounts(file, *report);
+      file.SetAttribute("/", "dataset", AbsolutePath(options_.dataset));
+      file.SetAttribute("/", "model_path", AbsolutePath(options_.model));
+      file.SetAttribute("/", "batch_size", int64_t{batch_size_});
+      file.SetAttribute("/", "shard_begin", shard_begin_);
+      file.SetAttribute("/", "shard_objects", report_->objects);
+      file.SetAttribute("/", "filtered", report_->filtered.ToJson().dump());
+      WriteCounts(file, *report_);
       file.Flush();
+    } catch (const std::exception& e) {
+      *error = partial_ + ": cannot create the cache: " + e.what();
+      return false;
     }
-  } catch (const std::exception& e) {
-    *error = partial + ": cannot create the cache: " + e.what();
-    return false;
+    return true;
   }
 
-  // Resume position: the object and grid index of the next row.
-  const int64_t resumed_rows = writer->num_samples();
-  report->resumed_rows = resumed_rows;
-  int64_t start_object = 0;  // position within the shard
-  int start_sample = 0;
-  if (resumed_rows > 0) {
+  // Resume position: the object and grid index of the next row, from the
+  // last row's source object and how many rows it already has.
+  bool FindResumePosition(std::string* error) {
+    const int64_t resumed_rows = writer_->num_samples();
+    report_->resumed_rows = resumed_rows;
+    if (resumed_rows == 0) return true;
     std::vector<int32_t> source_index;
     try {
-      source_index = writer->file().ReadInt32("/source_index", nullptr);
+      source_index = writer_->file().ReadInt32("/source_index", nullptr);
     } catch (const std::exception& e) {
-      *error = partial + ": cannot read /source_index to resume: " + e.what();
+      *error = partial_ + ": cannot read /source_index to resume: " + e.what();
       return false;
     }
     source_index.resize(resumed_rows);
     const int32_t last = source_index.back();
     int64_t k = 0;
     while (k < resumed_rows && source_index[resumed_rows - 1 - k] == last) ++k;
-    if (last < shard_begin || last >= shard_end) {
-      *error = partial + ": /source_index[" + std::to_string(resumed_rows - 1) +
-               "] = " + std::to_string(last) +
-               " outside this shard's objects [" + std::to_string(shard_begin) +
-               ", " + std::to_string(shard_end) +
-               "); delete it to start afresh";
+    if (last < shard_begin_ || last >= shard_end_) {
+      *error =
+          partial_ + ": /source_index[" + std::to_string(resumed_rows - 1) +
+          "] = " + std::to_string(last) + " outside this shard's objects [" +
+          std::to_string(shard_begin_) + ", " + std::to_string(shard_end_) +
+          "); delete it to start afresh";
       return false;
     }
-    start_object = last - shard_begin;
-    start_sample = static_cast<int>(k);
+    start_object_ = last - shard_begin_;
+    start_sample_ = static_cast<int>(k);
+    return true;
   }
 
-  // The pipeline.
-  const int side = model.input_size;
-  const int64_t sample_size = 3 * static_cast<int64_t>(side) * side;
-  const int num_buffers = options.prefetch_batches + 2;
-  std::vector<std::unique_ptr<Batch>> buffers;
-  BlockingQueue<Batch*> free_batches(num_buffers), ready_batches(num_buffers);
-  for (int i = 0; i < num_buffers; ++i) {
-    buffers.push_back(std::make_unique<Batch>());
-    Batch& b = *buffers.back();
-    b.input.Resize(network::Shape{batch_size, 3, side, side});
-    std::memset(b.input.data(), 0,
-                sizeof(float) * b.input.size());  // touch once
-    b.labels.reserve(batch_size);
-    free_batches.Push(&b);
-  }
-  const int threads_before = omp_get_max_threads();
-  if (options.threads > 0) omp_set_num_threads(options.threads);
-  model.net->Reserve(batch_size);
-  const int cv_threads = cv::getNumThreads();
-  cv::setNumThreads(1);  // crops are small; leave the cores to the forward
-
-  const int grid_size = sampling.Grid().SampleCount();
-  util::Progress::SetEnabled(options.show_progress);
-  util::Progress progress("cache", report->objects * grid_size,
-                          start_object * grid_size + start_sample);
-  std::atomic<bool> stop_producer{false};
-  std::string producer_error;
-  const network::Preprocessing preprocessing = model.preprocessing;
-  const std::vector<data::ObjectSample>& shard_objects = objects;
-
-  auto produce = [&]() {
-    const ThreadCpuTimer cpu_timer(&report->input_cpu_seconds);
-    if (options.input_nice > 0) {
+  // The producer (decoding, augmentation, normalisation), on the pipeline's
+  // thread: fills full batches in object order, the last one marked final.
+  // A problem it finds ends the stream with *producer_error set, after the
+  // batches already delivered.
+  void Produce(util::BufferPipeline<Batch>& pipeline, int grid_size,
+               std::string* producer_error) {
+    const ThreadCpuTimer cpu_timer(&report_->input_cpu_seconds);
+    if (options_.input_nice > 0) {
       setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)),
-                  options.input_nice);
+                  options_.input_nice);
     }
+    const int side = model_.input_size;
+    const int64_t sample_size = 3 * static_cast<int64_t>(side) * side;
     try {
-      ObjectSampler sampler(sampling, &cad);
-      Batch* batch = nullptr;
-      if (!free_batches.Pop(&batch)) return;
+      ObjectSampler sampler(sampling_, cad_.get());
+      Batch* batch = pipeline.Acquire();
+      if (!batch) return;
       batch->Reset();
       cv::Mat crop;
-      for (int64_t p = start_object; p < report->objects; ++p) {
-        if (stop_producer.load()) return;
-        const data::ObjectSample& object = shard_objects[shard_begin + p];
-        const int32_t source_index = static_cast<int32_t>(shard_begin + p);
-        const int first = p == start_object ? start_sample : 0;
+      for (int64_t p = start_object_; p < report_->objects; ++p) {
+        if (pipeline.stopped()) return;
+        const data::ObjectSample& object = objects_[shard_begin_ + p];
+        const int32_t source_index = static_cast<int32_t>(shard_begin_ + p);
+        const int first = p == start_object_ ? start_sample_ : 0;
         SkipReason skip;
         if (!sampler.Load(object, source_index, &skip)) {
           if (first > 0) {
-            producer_error = partial + ": object " + object.sample_id +
-                             " has rows in the partial file but now fails (" +
-                             skip.reason + ": " + skip.detail +
-                             "); the dataset changed: delete it";
-            stop_producer = true;
-            ready_batches.Close();
+            *producer_error = partial_ + ": object " + object.sample_id +
+                              " has rows in the partial file but now fails (" +
+                              skip.reason + ": " + skip.detail +
+                              "); the dataset changed: delete it";
             return;
           }
           batch->skipped.Add(skip.reason, skip.detail);
@@ -864,12 +841,10 @@ bool BuildFeatureCache(const CacheBuildOptions& options,
           continue;
         }
         if (first > sampler.size()) {
-          producer_error =
-              partial + ": object " + object.sample_id + " has " +
+          *producer_error =
+              partial_ + ": object " + object.sample_id + " has " +
               std::to_string(first) + " rows in the partial file but yields " +
               std::to_string(sampler.size()) + " samples now; delete it";
-          stop_producer = true;
-          ready_batches.Close();
           return;
         }
         if (sampler.has_note() && first == 0) {
@@ -878,122 +853,183 @@ bool BuildFeatureCache(const CacheBuildOptions& options,
         batch->progress_credit += grid_size - sampler.size();
         for (int k = first; k < sampler.size(); ++k) {
           sampler.Render(k, &crop);
-          NormalizeCrop(crop, preprocessing,
+          NormalizeCrop(crop, model_.preprocessing,
                         batch->input.data() + batch->count * sample_size);
           batch->labels.push_back(sampler.label(k));
-          if (++batch->count == batch_size) {
-            if (!ready_batches.Push(batch)) return;
-            if (!free_batches.Pop(&batch)) return;
+          if (++batch->count == batch_size_) {
+            if (!pipeline.Deliver(batch)) return;
+            batch = pipeline.Acquire();
+            if (!batch) return;
             batch->Reset();
-            if (stop_producer.load()) return;
           }
         }
       }
       batch->final = true;
-      ready_batches.Push(batch);
-      ready_batches.Close();
+      pipeline.Deliver(batch);
     } catch (const std::exception& e) {
-      producer_error = std::string("producer: ") + e.what();
-      stop_producer = true;
-      ready_batches.Close();
+      *producer_error = std::string("producer: ") + e.what();
     }
-  };
+  }
 
-  report->setup_seconds = SecondsSince(setup_start);
-  const Clock::time_point run_start = Clock::now();
-  const double run_cpu_start = ProcessCpuSeconds();
-  std::thread producer(produce);
-  bool finished = false;
-  std::string consumer_error;
-  try {
-    Batch* batch = nullptr;
+  // The consumer, on the calling thread: the forward pass of every batch
+  // and its rows appended, until the final batch (*finished), --max_batches
+  // or a stop request. Throws what the network or the writer throw.
+  void Consume(util::BufferPipeline<Batch>& pipeline, util::Progress* progress,
+               Clock::time_point run_start, bool* finished) {
+    const int side = model_.input_size;
     while (true) {
       const Clock::time_point wait_start = Clock::now();
-      if (!ready_batches.Pop(&batch)) break;
-      report->wait_seconds += SecondsSince(wait_start);
+      Batch* batch = pipeline.Next();
+      if (!batch) return;
+      report_->wait_seconds += SecondsSince(wait_start);
       // Only full batches are committed, except the last of the list.
-      CHECK(batch->count == batch_size || batch->final);
-      report->skipped.Merge(batch->skipped);
-      report->notes.Merge(batch->notes);
-      util::HdfFile& file = writer->file();
-      WriteCounts(file, *report);
+      CHECK(batch->count == batch_size_ || batch->final);
+      report_->skipped.Merge(batch->skipped);
+      report_->notes.Merge(batch->notes);
+      util::HdfFile& file = writer_->file();
+      WriteCounts(file, *report_);
       if (batch->count > 0) {
         const Clock::time_point forward_start = Clock::now();
         const network::Tensor input = network::Tensor::View(
             batch->input.data(), network::Shape{batch->count, 3, side, side});
         const network::Tensor& features =
-            model.net->ForwardTo(input, model.net->num_layers() - 1);
+            model_.net->ForwardTo(input, model_.net->num_layers() - 1);
         const double forward_seconds = SecondsSince(forward_start);
-        if (report->batches == 0)
-          report->first_forward_seconds = forward_seconds;
-        report->forward_seconds += forward_seconds;
+        if (report_->batches == 0)
+          report_->first_forward_seconds = forward_seconds;
+        report_->forward_seconds += forward_seconds;
         const Clock::time_point write_start = Clock::now();
-        writer->Append(batch->labels, features.data());
-        report->write_seconds += SecondsSince(write_start);
+        writer_->Append(batch->labels, features.data());
+        report_->write_seconds += SecondsSince(write_start);
       } else {
         file.Flush();
       }
-      ++report->batches;
-      if (report->batches == 1)
-        report->first_commit_seconds = SecondsSince(run_start);
-      progress.Add(batch->count + batch->progress_credit);
+      ++report_->batches;
+      if (report_->batches == 1)
+        report_->first_commit_seconds = SecondsSince(run_start);
+      progress->Add(batch->count + batch->progress_credit);
       const bool last = batch->final;
-      free_batches.Push(batch);
+      pipeline.Release(batch);
       if (last) {
-        finished = true;
-        break;
+        *finished = true;
+        return;
       }
-      if (options.max_batches > 0 && report->batches >= options.max_batches) {
-        report->outcome = BuildOutcome::kStopped;
-        break;
+      if (options_.max_batches > 0 &&
+          report_->batches >= options_.max_batches) {
+        report_->outcome = BuildOutcome::kStopped;
+        return;
       }
-      if (options.stop && options.stop->load()) {
-        report->outcome = BuildOutcome::kInterrupted;
-        break;
+      if (options_.stop && options_.stop->load()) {
+        report_->outcome = BuildOutcome::kInterrupted;
+        return;
       }
     }
-  } catch (const std::exception& e) {
-    consumer_error = partial + ": " + e.what();
   }
-  stop_producer = true;
-  free_batches.Close();
-  ready_batches.Close();
-  producer.join();
-  report->run_seconds = SecondsSince(run_start);
-  report->run_cpu_seconds = ProcessCpuSeconds() - run_cpu_start;
-  cv::setNumThreads(cv_threads);
-  if (options.threads > 0) omp_set_num_threads(threads_before);
-  report->rows = writer->num_samples();
-  if (!consumer_error.empty() || !producer_error.empty()) {
-    writer.reset();
-    *error = !consumer_error.empty() ? consumer_error : producer_error;
-    return false;
-  }
-  if (!finished && report->outcome == BuildOutcome::kComplete) {
-    // The producer stopped without a final batch: only through stop.
-    report->outcome = BuildOutcome::kInterrupted;
-  }
-  if (!finished) {
-    writer.reset();  // closes the partial file, resumable
+
+  // The batches (allocated and touched once), the thread settings, and the
+  // producer and the consumer until one of them ends the run.
+  bool RunPipeline(Clock::time_point setup_start, bool* finished,
+                   std::string* error) {
+    const int side = model_.input_size;
+    const int num_buffers = options_.prefetch_batches + 2;
+    std::vector<Batch> buffers(num_buffers);
+    for (Batch& b : buffers) {
+      b.input.Resize(network::Shape{batch_size_, 3, side, side});
+      std::memset(b.input.data(), 0,
+                  sizeof(float) * b.input.size());  // touch once
+      b.labels.reserve(batch_size_);
+    }
+    const int threads_before = omp_get_max_threads();
+    if (options_.threads > 0) omp_set_num_threads(options_.threads);
+    model_.net->Reserve(batch_size_);
+    const int cv_threads = cv::getNumThreads();
+    cv::setNumThreads(1);  // crops are small; leave the cores to the forward
+
+    const int grid_size = sampling_.Grid().SampleCount();
+    util::Progress::SetEnabled(options_.show_progress);
+    util::Progress progress("cache", report_->objects * grid_size,
+                            start_object_ * grid_size + start_sample_);
+    std::string producer_error, consumer_error;
+    report_->setup_seconds = SecondsSince(setup_start);
+    const Clock::time_point run_start = Clock::now();
+    const double run_cpu_start = ProcessCpuSeconds();
+    {
+      util::BufferPipeline<Batch> pipeline(
+          util::Pointers(buffers), [&](util::BufferPipeline<Batch>& p) {
+            Produce(p, grid_size, &producer_error);
+          });
+      try {
+        Consume(pipeline, &progress, run_start, finished);
+      } catch (const std::exception& e) {
+        consumer_error = partial_ + ": " + e.what();
+      }
+      pipeline.Finish();  // joins the producer: its timer and error are final
+    }
+    report_->run_seconds = SecondsSince(run_start);
+    report_->run_cpu_seconds = ProcessCpuSeconds() - run_cpu_start;
+    cv::setNumThreads(cv_threads);
+    if (options_.threads > 0) omp_set_num_threads(threads_before);
+    report_->rows = writer_->num_samples();
+    if (!consumer_error.empty() || !producer_error.empty()) {
+      writer_.reset();
+      *error = !consumer_error.empty() ? consumer_error : producer_error;
+      return false;
+    }
+    if (*finished) progress.Finish();
     return true;
   }
-  progress.Finish();
-  if (report->rows == 0) {
-    writer.reset();
-    std::remove(partial.c_str());
-    *error = options.out + ": no samples: all " +
-             std::to_string(report->objects) + " objects were skipped:\n" +
-             report->skipped.Summary();
-    return false;
+
+  // A finished run's file completed (renamed from the partial one); an
+  // unfinished one left resumable.
+  bool Finish(bool finished, std::string* error) {
+    if (!finished && report_->outcome == BuildOutcome::kComplete) {
+      // The producer stopped without a final batch: only through stop.
+      report_->outcome = BuildOutcome::kInterrupted;
+    }
+    if (!finished) {
+      writer_.reset();  // closes the partial file, resumable
+      return true;
+    }
+    if (report_->rows == 0) {
+      writer_.reset();
+      std::remove(partial_.c_str());
+      *error = options_.out + ": no samples: all " +
+               std::to_string(report_->objects) + " objects were skipped:\n" +
+               report_->skipped.Summary();
+      return false;
+    }
+    try {
+      writer_->Finish();
+    } catch (const std::exception& e) {
+      *error = e.what();
+      return false;
+    }
+    report_->outcome = BuildOutcome::kComplete;
+    return true;
   }
-  try {
-    writer->Finish();
-  } catch (const std::exception& e) {
-    *error = e.what();
-    return false;
-  }
-  report->outcome = BuildOutcome::kComplete;
-  return true;
+
+  const CacheBuildOptions& options_;
+  CacheBuildReport* report_;
+  const std::string partial_;  // options.out's partial file
+  data::Dataset dataset_;
+  std::vector<data::ObjectSample> objects_;  // of the split, all shards
+  int64_t shard_begin_ = 0, shard_end_ = 0;  // this shard's objects
+  ModelInfo model_;
+  SamplingOptions sampling_;
+  std::unique_ptr<CadLibrary> cad_;
+  RunIdentity identity_;
+  std::unique_ptr<FeatureCacheWriter> writer_;
+  int batch_size_;            // the partial file's when resuming
+  int64_t start_object_ = 0;  // resume position within the shard
+  int start_sample_ = 0;
+};
+
+}  // namespace
+
+bool BuildFeatureCache(const CacheBuildOptions& options,
+                       CacheBuildReport* report, std::string* error) {
+  CacheRun run(options, report);
+  return run.Build(error);
 }
 
 // ------------------------------------------------------------------ merge

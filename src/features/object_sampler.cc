@@ -422,12 +422,15 @@ void NormalizeCrop(const cv::Mat& crop,
   const int rows = crop.rows, cols = crop.cols;
   const int64_t plane = static_cast<int64_t>(rows) * cols;
   const bool rgb = preprocessing.channel_order == "RGB";
-  float mean[3] = {0, 0, 0};
+  // In double, rounded to float once: the arithmetic `posereg pretrain`
+  // trains with (it calls this function too), so that the shipped network
+  // sees at inference exactly the inputs it was trained on.
+  double mean[3] = {0, 0, 0};
   for (int c = 0; c < 3 && c < static_cast<int>(preprocessing.mean.size());
        ++c) {
-    mean[c] = static_cast<float>(preprocessing.mean[c]);
+    mean[c] = preprocessing.mean[c];
   }
-  const float scale = static_cast<float>(preprocessing.scale);
+  const double scale = preprocessing.scale;
   // Network channel c reads crop channel source[c] (the crop is BGR).
   const int source[3] = {rgb ? 2 : 0, 1, rgb ? 0 : 2};
   for (int y = 0; y < rows; ++y) {
@@ -435,8 +438,9 @@ void NormalizeCrop(const cv::Mat& crop,
     for (int c = 0; c < 3; ++c) {
       float* o = out + c * plane + static_cast<int64_t>(y) * cols;
       const int s = source[c];
-      const float m = mean[c];
-      for (int x = 0; x < cols; ++x) o[x] = (row[3 * x + s] - m) * scale;
+      const double m = mean[c];
+      for (int x = 0; x < cols; ++x)
+        o[x] = static_cast<float>((row[3 * x + s] - m) * scale);
     }
   }
 }

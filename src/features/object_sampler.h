@@ -182,7 +182,9 @@ class ObjectSampler {
 //   out[c][y][x] = (crop[y][x][source channel of c] - mean[c]) * scale
 // with the crop in BGR order and the network's channel order
 // `preprocessing.channel_order` ("BGR" or "RGB"); an empty mean subtracts 0.
-// The crop must be 8-bit 3-channel.
+// Computed in double and rounded to float once. The crop must be 8-bit
+// 3-channel. Every network input is made here: cache, predict, finetune and
+// pretrain (training and held-out evaluation).
 void NormalizeCrop(const cv::Mat& crop,
                    const network::Preprocessing& preprocessing, float* out);
 
