@@ -1,50 +1,31 @@
 #include "src/train/pretrainer.h"
 
+#include <glog/logging.h>
 #include <omp.h>
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <condition_variable>
 #include <cstdio>
-#include <exception>
-#include <fstream>
-#include <functional>
 #include <memory>
-#include <mutex>
 #include <nlohmann/json.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
 #include <sstream>
 #include <stdexcept>
-#include <thread>
 
 #include "network/architecture.h"
 #include "network/kernels.h"
 #include "network/model_file.h"
 #include "network/optimizer.h"
-#include "src/augment/crop.h"
-#include "src/data/pascal3d_types.h"
-#include "src/render/background.h"
-#include "src/render/procedural_cad.h"
-#include "src/render/random.h"
-#include "src/render/synthesizer.h"
-#include "src/render/viewpoint_sampler.h"
+#include "src/features/object_sampler.h"
+#include "src/train/pretrain_renderer.h"
+#include "src/train/pretrain_state.h"
 #include "src/util/atomic_file.h"
-#include "src/util/hdf5_file.h"
+#include "src/util/pipeline.h"
 
 namespace posereg::train {
 namespace {
 
-constexpr char kCheckpointFormat[] = "posereg.pretrain_checkpoint";
-constexpr int64_t kCheckpointVersion = 1;
 constexpr int kNumCategories = 12;
-
-// Seed streams: every random choice derives from (seed, stream, ...).
-constexpr uint64_t kTrainStream = 1;
-constexpr uint64_t kValStream = 2;
-constexpr uint64_t kDropoutStream = 3;
-constexpr uint64_t kInitStream = 4;
 
 using Clock = std::chrono::steady_clock;
 double SecondsSince(Clock::time_point start) {
@@ -97,420 +78,6 @@ nlohmann::json Fingerprint(const PretrainOptions& o,
   return j;
 }
 
-// Renders crops: one object per image, the label of the target, the box
-// crop (with context) warped to the network's input side.
-class CropRenderer {
- public:
-  CropRenderer(const PretrainOptions& options, int input_side)
-      : options_(options), input_side_(input_side) {
-    std::vector<std::vector<render::Mesh>> cad(kNumCategories);
-    for (int c = 0; c < kNumCategories; ++c)
-      cad[c] = render::MakeCadSet(c, options.cad_per_class, options.cad_seed);
-    render::SynthOptions synth;
-    synth.width = synth.height = options.render_size;
-    synth.supersample = options.supersample;
-    synth.occlusion_probability = options.occlusion_probability;
-    synth.truncation_probability = options.truncation_probability;
-    synthesizer_ = std::make_unique<render::Synthesizer>(std::move(cad),
-                                                         &backgrounds_, synth);
-    crop_.output_size = input_side;
-    crop_.context_padding = options.context_padding;
-    crop_.resize = augment::ResizeMode::kWarp;
-    crop_.border = augment::BorderMode::kReplicate;
-  }
-
-  bool LoadBackgrounds(std::string* error) {
-    if (options_.backgrounds_dir.empty()) return true;
-    return backgrounds_.LoadPhotos(options_.backgrounds_dir, error);
-  }
-
-  // Renders the image with `seed` into *crop (CV_8UC3 BGR, side x side);
-  // `balanced_class` >= 0 fixes the category (held-out set), `augment`
-  // enables the box jitter and the flip. Returns the label.
-  int Render(uint64_t seed, int balanced_class, bool augment,
-             cv::Mat* crop) const {
-    render::Random rng(seed);
-    const int class_id =
-        balanced_class >= 0 ? balanced_class : rng.Int(kNumCategories);
-    const render::SamplerKind kind = rng.Bernoulli(options_.uniform_fraction)
-                                         ? render::SamplerKind::kUniform
-                                         : render::SamplerKind::kReal;
-    const render::PoseDegrees pose = render::SamplePose(kind, class_id, &rng);
-    const double shift_x = rng.Uniform(-1, 1), shift_y = rng.Uniform(-1, 1);
-    const double log_scale = rng.Uniform(-1, 1);
-    const bool flip = rng.Bernoulli(options_.flip_probability);
-    // The synthesizer keeps some of the object in the image; an empty
-    // silhouette (not seen in practice) is re-rendered with another seed.
-    render::SynthSample sample;
-    for (int attempt = 0;; ++attempt) {
-      sample = synthesizer_->Render(class_id, pose,
-                                    PretrainSeed({seed, 7, uint64_t(attempt)}));
-      const auto& b = sample.object.bbox;
-      if ((b[2] >= b[0] && b[3] >= b[1]) || attempt >= 8) break;
-    }
-    augment::Box box = sample.object.bbox;
-    if (!(box[2] >= box[0] && box[3] >= box[1])) {
-      box = {1, 1, double(options_.render_size), double(options_.render_size)};
-    }
-    Eigen::Vector2d centre = augment::BoxCentre(box);
-    Eigen::Vector2d size = augment::BoxSize(box);
-    bool mirror = false;
-    if (augment) {
-      centre.x() += options_.box_shift * size.x() * shift_x;
-      centre.y() += options_.box_shift * size.y() * shift_y;
-      size *= std::exp(options_.box_scale * log_scale);
-      mirror = flip;
-    }
-    augment::CropWarp warp = augment::CropWarpAt(centre, size, crop_);
-    if (mirror) {
-      // x' = (S - 1) - x: the flip composed into the same single warp.
-      warp.image_to_crop.row(0) = -warp.image_to_crop.row(0);
-      warp.image_to_crop(0, 2) += input_side_ - 1;
-    }
-    augment::ApplyCropWarp(sample.image, warp, crop_, crop);
-    const int instance = sample.object.cad_index - 1;
-    switch (options_.target) {
-      case PretrainTarget::kCategory:
-        return class_id;
-      case PretrainTarget::kInstance:
-        return class_id * options_.cad_per_class + instance;
-      case PretrainTarget::kInstanceView: {
-        // The mirror image of azimuth a is seen at azimuth -a.
-        const double azimuth = mirror ? -pose.azimuth : pose.azimuth;
-        return (class_id * options_.cad_per_class + instance) *
-                   options_.view_bins +
-               AzimuthBin(azimuth, options_.view_bins);
-      }
-    }
-    return class_id;
-  }
-
- private:
-  const PretrainOptions& options_;
-  int input_side_;
-  render::BackgroundSource backgrounds_;
-  std::unique_ptr<render::Synthesizer> synthesizer_;
-  augment::CropOptions crop_;
-};
-
-// input[n, c, y, x] = (crop(y, x)[c] - mean[c]) * scale  (BGR order).
-void CropToInput(const cv::Mat& crop, const std::vector<double>& mean,
-                 double scale, float* out) {
-  const int side = crop.rows;
-  const int plane = side * side;
-  for (int y = 0; y < side; ++y) {
-    const cv::Vec3b* row = crop.ptr<cv::Vec3b>(y);
-    for (int x = 0; x < side; ++x) {
-      for (int c = 0; c < 3; ++c) {
-        out[c * plane + y * side + x] =
-            static_cast<float>((row[x][c] - mean[c]) * scale);
-      }
-    }
-  }
-}
-
-// One thread that runs one job at a time: Start(job) hands it over, Wait()
-// blocks until it has finished. A persistent thread (rather than a thread
-// per batch) keeps the renderer's thread-local buffers warm.
-class BackgroundWorker {
- public:
-  BackgroundWorker() : thread_([this] { Loop(); }) {}
-  ~BackgroundWorker() {
-    {
-      std::unique_lock<std::mutex> lock(mutex_);
-      changed_.wait(lock, [this] { return !job_; });
-      quit_ = true;
-    }
-    changed_.notify_all();
-    thread_.join();
-  }
-  void Start(std::function<void()> job) {
-    std::unique_lock<std::mutex> lock(mutex_);
-    changed_.wait(lock, [this] { return !job_; });
-    job_ = std::move(job);
-    changed_.notify_all();
-  }
-  // Rethrows an exception thrown by the job.
-  void Wait() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    changed_.wait(lock, [this] { return !job_; });
-    if (failure_) {
-      std::exception_ptr failure = failure_;
-      failure_ = nullptr;
-      std::rethrow_exception(failure);
-    }
-  }
-
- private:
-  void Loop() {
-    std::unique_lock<std::mutex> lock(mutex_);
-    for (;;) {
-      changed_.wait(lock, [this] { return job_ || quit_; });
-      if (quit_ && !job_) return;
-      std::function<void()> job = job_;
-      lock.unlock();
-      try {
-        job();
-      } catch (...) {
-        lock.lock();
-        failure_ = std::current_exception();
-        lock.unlock();
-      }
-      lock.lock();
-      job_ = nullptr;
-      changed_.notify_all();
-    }
-  }
-
-  std::mutex mutex_;
-  std::condition_variable changed_;
-  std::function<void()> job_;
-  std::exception_ptr failure_;
-  bool quit_ = false;
-  std::thread thread_;  // last: starts after the members it uses
-};
-
-// Counters of a window of steps (an epoch, a log row).
-struct Accumulator {
-  double loss_sum = 0;  // sum over steps of the batch mean loss
-  int64_t steps = 0;
-  int64_t correct = 0;
-  int64_t images = 0;
-  void Add(double loss, int64_t right, int64_t n) {
-    loss_sum += loss;
-    ++steps;
-    correct += right;
-    images += n;
-  }
-  double loss() const { return steps ? loss_sum / steps : 0; }
-  double accuracy() const { return images ? double(correct) / images : 0; }
-};
-
-// Everything besides weights and optimiser state that a resumed run needs.
-struct TrainingState {
-  int64_t step = 0;  // global steps done
-  Accumulator epoch;
-  Accumulator window;
-  double epoch_seconds = 0;  // of the current epoch, in earlier runs
-  double epoch_render_seconds = 0;
-  double total_seconds = 0;
-  std::vector<PretrainEpochStats> epochs;
-  std::vector<PretrainStepLog> step_log;
-};
-
-constexpr int kEpochColumns = 11;
-constexpr int kStepColumns = 6;
-
-// One row of the epoch / step history (checkpoint dataset or log CSV), in
-// the column order kEpochColumns / kStepColumns describe.
-PretrainEpochStats EpochFromRow(const double* r) {
-  PretrainEpochStats e;
-  e.epoch = static_cast<int>(r[0]);
-  e.steps = static_cast<int64_t>(r[1]);
-  e.learning_rate = r[2];
-  e.train_loss = r[3];
-  e.train_accuracy = r[4];
-  e.val_loss = r[5];
-  e.val_accuracy = r[6];
-  e.val_category_accuracy = r[7];
-  e.seconds = r[8];
-  e.images_per_second = r[9];
-  e.render_fraction = r[10];
-  return e;
-}
-
-PretrainStepLog StepFromRow(const double* r) {
-  PretrainStepLog s;
-  s.step = static_cast<int64_t>(r[0]);
-  s.epoch = static_cast<int>(r[1]);
-  s.learning_rate = r[2];
-  s.loss = r[3];
-  s.accuracy = r[4];
-  s.images_per_second = r[5];
-  return s;
-}
-
-void SaveCheckpoint(const std::string& path, const std::string& fingerprint,
-                    network::Network& net, network::Optimizer& optimizer,
-                    const TrainingState& state) {
-  const std::string tmp = util::TemporaryPathFor(path);
-  {
-    util::HdfFile file(tmp, util::HdfFile::Mode::kCreate);
-    file.SetAttribute("/", "format", std::string(kCheckpointFormat));
-    file.SetAttribute("/", "version", kCheckpointVersion);
-    file.SetAttribute("/", "fingerprint", fingerprint);
-    file.SetAttribute("/", "step", state.step);
-    file.SetAttribute("/", "epoch_loss_sum", state.epoch.loss_sum);
-    file.SetAttribute("/", "epoch_steps", state.epoch.steps);
-    file.SetAttribute("/", "epoch_correct", state.epoch.correct);
-    file.SetAttribute("/", "epoch_images", state.epoch.images);
-    file.SetAttribute("/", "window_loss_sum", state.window.loss_sum);
-    file.SetAttribute("/", "window_steps", state.window.steps);
-    file.SetAttribute("/", "window_correct", state.window.correct);
-    file.SetAttribute("/", "window_images", state.window.images);
-    file.SetAttribute("/", "epoch_seconds", state.epoch_seconds);
-    file.SetAttribute("/", "epoch_render_seconds", state.epoch_render_seconds);
-    file.SetAttribute("/", "total_seconds", state.total_seconds);
-    network::SaveNetwork(file, "/network", net);
-    std::string error;
-    if (!network::SaveOptimizerState(file, "/optimizer", optimizer, &error))
-      throw std::runtime_error(error);
-    if (!state.epochs.empty()) {
-      std::vector<double> rows;
-      for (const auto& e : state.epochs) {
-        rows.insert(rows.end(),
-                    {double(e.epoch), double(e.steps), e.learning_rate,
-                     e.train_loss, e.train_accuracy, e.val_loss, e.val_accuracy,
-                     e.val_category_accuracy, e.seconds, e.images_per_second,
-                     e.render_fraction});
-      }
-      file.Write("/history/epochs",
-                 {int64_t(state.epochs.size()), kEpochColumns}, rows.data());
-    }
-    if (!state.step_log.empty()) {
-      std::vector<double> rows;
-      for (const auto& s : state.step_log) {
-        rows.insert(rows.end(),
-                    {double(s.step), double(s.epoch), s.learning_rate, s.loss,
-                     s.accuracy, s.images_per_second});
-      }
-      file.Write("/history/steps",
-                 {int64_t(state.step_log.size()), kStepColumns}, rows.data());
-    }
-  }
-  std::string error;
-  if (!util::CommitTemporary(tmp, path, &error))
-    throw std::runtime_error(error);
-}
-
-// Names the first setting that differs between two fingerprints.
-std::string FingerprintDifference(const std::string& stored,
-                                  const nlohmann::json& now) {
-  nlohmann::json old;
-  try {
-    old = nlohmann::json::parse(stored);
-  } catch (const std::exception&) {
-    return "unreadable settings";
-  }
-  for (auto it = now.begin(); it != now.end(); ++it) {
-    if (!old.contains(it.key())) return it.key() + " (not stored)";
-    if (old[it.key()] != it.value()) {
-      if (it.key() == "architecture") return "the architecture";
-      return it.key() + " = " + old[it.key()].dump() + " there, " +
-             it.value().dump() + " now";
-    }
-  }
-  return "";
-}
-
-bool LoadCheckpoint(const std::string& path, const nlohmann::json& fingerprint,
-                    network::Network* net, network::Optimizer* optimizer,
-                    TrainingState* state, std::string* error) {
-  try {
-    util::HdfFile file(path, util::HdfFile::Mode::kRead);
-    if (!file.HasAttribute("/", "format") ||
-        file.GetStringAttribute("/", "format") != kCheckpointFormat) {
-      *error = path + ": not a pretrain checkpoint (attribute format is not '" +
-               kCheckpointFormat + "')";
-      return false;
-    }
-    if (file.GetIntAttribute("/", "version") != kCheckpointVersion) {
-      *error = path + ": checkpoint version " +
-               std::to_string(file.GetIntAttribute("/", "version")) +
-               ", expected " + std::to_string(kCheckpointVersion);
-      return false;
-    }
-    const std::string diff = FingerprintDifference(
-        file.GetStringAttribute("/", "fingerprint"), fingerprint);
-    if (!diff.empty()) {
-      *error = path + ": checkpoint was written with other settings (" + diff +
-               "); rerun with the same flags, or delete it to start afresh";
-      return false;
-    }
-    if (!network::LoadNetworkWeights(file, "/network", net, error)) {
-      *error = path + ": " + *error;
-      return false;
-    }
-    if (!network::LoadOptimizerState(file, "/optimizer", optimizer, error))
-      return false;
-    state->step = file.GetIntAttribute("/", "step");
-    state->epoch.loss_sum = file.GetDoubleAttribute("/", "epoch_loss_sum");
-    state->epoch.steps = file.GetIntAttribute("/", "epoch_steps");
-    state->epoch.correct = file.GetIntAttribute("/", "epoch_correct");
-    state->epoch.images = file.GetIntAttribute("/", "epoch_images");
-    state->window.loss_sum = file.GetDoubleAttribute("/", "window_loss_sum");
-    state->window.steps = file.GetIntAttribute("/", "window_steps");
-    state->window.correct = file.GetIntAttribute("/", "window_correct");
-    state->window.images = file.GetIntAttribute("/", "window_images");
-    state->epoch_seconds = file.GetDoubleAttribute("/", "epoch_seconds");
-    state->epoch_render_seconds =
-        file.GetDoubleAttribute("/", "epoch_render_seconds");
-    state->total_seconds = file.GetDoubleAttribute("/", "total_seconds");
-    state->epochs.clear();
-    state->step_log.clear();
-    std::vector<int64_t> shape;
-    if (file.Exists("/history/epochs")) {
-      const std::vector<double> rows =
-          file.ReadDouble("/history/epochs", &shape);
-      if (shape.size() != 2 || shape[1] != kEpochColumns) {
-        *error = path + ": /history/epochs: expected " +
-                 std::to_string(kEpochColumns) + " columns";
-        return false;
-      }
-      for (int64_t i = 0; i < shape[0]; ++i) {
-        const double* r = rows.data() + i * kEpochColumns;
-        state->epochs.push_back(EpochFromRow(r));
-      }
-    }
-    if (file.Exists("/history/steps")) {
-      const std::vector<double> rows =
-          file.ReadDouble("/history/steps", &shape);
-      if (shape.size() != 2 || shape[1] != kStepColumns) {
-        *error = path + ": /history/steps: expected " +
-                 std::to_string(kStepColumns) + " columns";
-        return false;
-      }
-      for (int64_t i = 0; i < shape[0]; ++i) {
-        const double* r = rows.data() + i * kStepColumns;
-        state->step_log.push_back(StepFromRow(r));
-      }
-    }
-  } catch (const util::HdfError& e) {
-    *error = e.what();
-    return false;
-  }
-  return true;
-}
-
-// The CSV logs; the curves figure is written by WriteLogs.
-bool WriteCsvs(const PretrainOptions& o, const TrainingState& state,
-               std::string* error) {
-  std::ostringstream epochs;
-  epochs << "epoch,steps,learning_rate,train_loss,train_accuracy,val_loss,"
-            "val_accuracy,val_category_accuracy,seconds,images_per_second,"
-            "render_fraction\n";
-  char buf[512];
-  for (const auto& e : state.epochs) {
-    std::snprintf(buf, sizeof(buf),
-                  "%d,%lld,%.6g,%.6f,%.6f,%.6f,%.6f,%.6f,%.2f,%.2f,%.4f\n",
-                  e.epoch, static_cast<long long>(e.steps), e.learning_rate,
-                  e.train_loss, e.train_accuracy, e.val_loss, e.val_accuracy,
-                  e.val_category_accuracy, e.seconds, e.images_per_second,
-                  e.render_fraction);
-    epochs << buf;
-  }
-  if (!util::WriteFileAtomically(o.log_csv, epochs.str(), error)) return false;
-  std::ostringstream steps;
-  steps << "step,epoch,learning_rate,loss,accuracy,images_per_second\n";
-  for (const auto& s : state.step_log) {
-    std::snprintf(buf, sizeof(buf), "%lld,%d,%.6g,%.6f,%.6f,%.2f\n",
-                  static_cast<long long>(s.step), s.epoch, s.learning_rate,
-                  s.loss, s.accuracy, s.images_per_second);
-    steps << buf;
-  }
-  return util::WriteFileAtomically(o.steps_csv, steps.str(), error);
-}
-
 // Number of argmax(logits_n) == labels_n; *category_correct counts
 // argmax / per_category == labels_n / per_category.
 int64_t CountCorrect(const network::Tensor& logits, const int* labels,
@@ -527,232 +94,18 @@ int64_t CountCorrect(const network::Tensor& logits, const int* labels,
   return correct;
 }
 
-// ---- training curves (OpenCV primitives, linear axes).
-
-const cv::Scalar kInk(30, 30, 30);
-const cv::Scalar kGridGrey(225, 225, 225);
-constexpr int kPlotFont = cv::FONT_HERSHEY_SIMPLEX;
-
-struct Curve {
-  std::string name;
-  cv::Scalar colour;
-  std::vector<double> x, y;
-  bool markers = false;
-  bool dashed = false;
-};
-
-std::string Fixed(double v, int decimals) {
-  char buf[32];
-  std::snprintf(buf, sizeof(buf), "%.*f", decimals, v);
-  return buf;
-}
-
-// Step 1, 2 or 5 times a power of ten splitting `range` into <= ticks.
-double TickStep(double range, int ticks) {
-  const double raw = range / ticks;
-  const double magnitude = std::pow(10.0, std::floor(std::log10(raw)));
-  for (double f : {1.0, 2.0, 5.0, 10.0})
-    if (f * magnitude >= raw) return f * magnitude;
-  return 10 * magnitude;
-}
-
-// One panel at `area` of *image: axes [0, x_max] x [0, y_max].
-// The legend's first line is at `legend_at` of the plot height from the top.
-void DrawPanel(cv::Mat* image, const cv::Rect& area, const std::string& title,
-               const std::string& x_label, const std::vector<Curve>& curves,
-               double x_max, double y_max, double legend_at) {
-  const int left = area.x + 64, right = area.x + area.width - 16;
-  const int top = area.y + 40, bottom = area.y + area.height - 50;
-  auto px = [&](double x) {
-    return left + static_cast<int>(std::lround(x / x_max * (right - left)));
-  };
-  auto py = [&](double y) {
-    return bottom - static_cast<int>(std::lround(y / y_max * (bottom - top)));
-  };
-  cv::putText(*image, title, {left, area.y + 26}, kPlotFont, 0.6, kInk, 1,
-              cv::LINE_AA);
-  const double ystep = TickStep(y_max, 6);
-  for (double t = 0; t <= y_max + 1e-9; t += ystep) {
-    cv::line(*image, {left, py(t)}, {right, py(t)}, kGridGrey, 1);
-    const std::string label = Fixed(t, ystep < 0.1 ? 2 : ystep < 1 ? 1 : 0);
-    cv::putText(*image, label, {area.x + 8, py(t) + 5}, kPlotFont, 0.45, kInk,
-                1, cv::LINE_AA);
-  }
-  const double xstep = TickStep(x_max, 6);
-  for (double t = 0; t <= x_max + 1e-9; t += xstep) {
-    cv::line(*image, {px(t), bottom}, {px(t), bottom + 5}, kInk, 1);
-    const std::string label =
-        xstep >= 1000 ? Fixed(t / 1000, xstep >= 10000 ? 0 : 1) + "k"
-                      : Fixed(t, 0);
-    cv::putText(*image, label, {px(t) - 12, bottom + 22}, kPlotFont, 0.45, kInk,
-                1, cv::LINE_AA);
-  }
-  cv::putText(*image, x_label, {(left + right) / 2 - 60, bottom + 44},
-              kPlotFont, 0.5, kInk, 1, cv::LINE_AA);
-  cv::rectangle(*image, {left, top}, {right, bottom}, kInk, 1);
-  int legend_y = top + 18 + static_cast<int>(legend_at * (bottom - top));
-  for (const Curve& c : curves) {
-    std::vector<cv::Point> points;
-    for (size_t i = 0; i < c.x.size(); ++i)
-      points.emplace_back(px(c.x[i]), py(std::min(c.y[i], y_max)));
-    for (size_t i = 1; i < points.size(); ++i) {
-      if (c.dashed && i % 2 == 0) continue;
-      cv::line(*image, points[i - 1], points[i], c.colour, 2, cv::LINE_AA);
-    }
-    if (c.markers)
-      for (const auto& p : points)
-        cv::circle(*image, p, 4, c.colour, cv::FILLED, cv::LINE_AA);
-    cv::line(*image, {right - 210, legend_y - 5}, {right - 185, legend_y - 5},
-             c.colour, 2, cv::LINE_AA);
-    cv::putText(*image, c.name, {right - 178, legend_y}, kPlotFont, 0.45, kInk,
-                1, cv::LINE_AA);
-    legend_y += 20;
-  }
-}
-
-}  // namespace
-
-cv::Mat DrawPretrainCurves(const std::vector<PretrainEpochStats>& epochs,
-                           const std::vector<PretrainStepLog>& steps,
-                           int num_classes, int batch_size) {
-  cv::Mat image(440, 1200, CV_8UC3, cv::Scalar(255, 255, 255));
-  const cv::Scalar blue(180, 119, 31), red(40, 39, 214), green(44, 160, 44),
-      grey(150, 150, 150);
-  double x_max = 1, loss_max = std::log(std::max(num_classes, 2)) * 1.1;
-  Curve train_loss{"train (window mean)", blue, {}, {}};
-  Curve train_acc{"train (window mean)", blue, {}, {}};
-  for (const auto& s : steps) {
-    const double images = double(s.step) * batch_size;
-    train_loss.x.push_back(images);
-    train_loss.y.push_back(s.loss);
-    train_acc.x.push_back(images);
-    train_acc.y.push_back(s.accuracy);
-    x_max = std::max(x_max, images);
-    loss_max = std::max(loss_max, s.loss * 1.05);
-  }
-  Curve val_loss{"held-out", red, {}, {}, true};
-  Curve val_acc{"held-out", red, {}, {}, true};
-  Curve val_category{"held-out category", green, {}, {}, true};
-  for (const auto& e : epochs) {
-    const double images = double(e.steps) * batch_size;
-    val_loss.x.push_back(images);
-    val_loss.y.push_back(e.val_loss);
-    val_acc.x.push_back(images);
-    val_acc.y.push_back(e.val_accuracy);
-    val_category.x.push_back(images);
-    val_category.y.push_back(e.val_category_accuracy);
-    x_max = std::max(x_max, images);
-  }
-  Curve chance{
-      "chance", grey, {0, x_max}, {1.0 / num_classes, 1.0 / num_classes}};
-  chance.dashed = false;
-  std::vector<Curve> accuracy = {train_acc, val_acc};
-  if (num_classes > 12) accuracy.push_back(val_category);
-  accuracy.push_back(chance);
-  DrawPanel(&image, cv::Rect(0, 0, 600, 440), "softmax cross-entropy loss",
-            "training images seen", {train_loss, val_loss}, x_max, loss_max,
-            0.0);
-  DrawPanel(&image, cv::Rect(600, 0, 600, 440),
-            "accuracy (" + std::to_string(num_classes) + " classes)",
-            "training images seen", accuracy, x_max, 1.0, 0.36);
-  return image;
-}
-
-bool ReadPretrainLogs(const std::string& log_csv, const std::string& steps_csv,
-                      std::vector<PretrainEpochStats>* epochs,
-                      std::vector<PretrainStepLog>* steps, std::string* error) {
-  epochs->clear();
-  steps->clear();
-  auto read_rows = [error](const std::string& path, size_t columns,
-                           std::vector<std::vector<double>>* rows) {
-    std::string text;
-    if (!util::ReadFile(path, &text)) {
-      *error = path + ": cannot read";
-      return false;
-    }
-    std::istringstream in(text);
-    std::string line;
-    int number = 0;
-    while (std::getline(in, line)) {
-      if (++number == 1 || line.empty()) continue;  // header
-      std::vector<double> row;
-      std::istringstream fields(line);
-      std::string field;
-      while (std::getline(fields, field, ',')) {
-        char* end = nullptr;
-        row.push_back(std::strtod(field.c_str(), &end));
-        if (end == field.c_str() || *end != '\0') {
-          *error = path + ": line " + std::to_string(number) + ": '" + field +
-                   "' is not a number";
-          return false;
-        }
-      }
-      if (row.size() != columns) {
-        *error = path + ": line " + std::to_string(number) + ": " +
-                 std::to_string(row.size()) + " fields, expected " +
-                 std::to_string(columns);
-        return false;
-      }
-      rows->push_back(row);
-    }
-    return true;
-  };
-  std::vector<std::vector<double>> rows;
-  if (!read_rows(log_csv, kEpochColumns, &rows)) return false;
-  for (const auto& r : rows) {
-    epochs->push_back(EpochFromRow(r.data()));
-  }
-  rows.clear();
-  if (!read_rows(steps_csv, kStepColumns, &rows)) return false;
-  for (const auto& r : rows) {
-    steps->push_back(StepFromRow(r.data()));
-  }
-  return true;
-}
-
-bool WritePretrainCurves(const std::string& path,
-                         const std::vector<PretrainEpochStats>& epochs,
-                         const std::vector<PretrainStepLog>& steps,
-                         int num_classes, int batch_size, std::string* error) {
-  std::vector<uchar> png;
-  if (!cv::imencode(".png",
-                    DrawPretrainCurves(epochs, steps, num_classes, batch_size),
-                    png)) {
-    *error = path + ": cannot encode the PNG";
-    return false;
-  }
-  return util::WriteFileAtomically(path, std::string(png.begin(), png.end()),
-                                   error);
-}
-
-namespace {
-
-bool WriteLogs(const PretrainOptions& o, const TrainingState& state,
+bool WriteLogs(const PretrainOptions& o, const PretrainState& state,
                int num_classes, std::string* error) {
-  return WriteCsvs(o, state, error) &&
+  return WritePretrainCsvs(o, state, error) &&
          WritePretrainCurves(o.curves_png, state.epochs, state.step_log,
                              num_classes, o.batch_size, error);
-}
-
-// The held-out renders of `seed`: image i shows category i % 12, without
-// box jitter or flip.
-void RenderHeldOut(const CropRenderer& renderer, uint64_t seed, int count,
-                   std::vector<cv::Mat>* crops, std::vector<int>* labels) {
-  crops->assign(count, cv::Mat());
-  labels->assign(count, 0);
-#pragma omp parallel for schedule(dynamic, 4)
-  for (int i = 0; i < count; ++i) {
-    (*labels)[i] =
-        renderer.Render(PretrainSeed({seed, kValStream, uint64_t(i)}),
-                        i % kNumCategories, false, &(*crops)[i]);
-  }
 }
 
 // Loss and accuracies of `net` (inference mode) on crops, in batches of
 // input->dim(0); `input` is the reused [B, 3, S, S] buffer.
 PretrainEvaluation EvaluateCrops(const std::vector<cv::Mat>& crops,
                                  const std::vector<int>& labels,
-                                 const std::vector<double>& mean, double scale,
+                                 const network::Preprocessing& preprocessing,
                                  int per_category, network::Tensor* input,
                                  network::Network* net) {
   const bool was_training = net->training();
@@ -765,8 +118,8 @@ PretrainEvaluation EvaluateCrops(const std::vector<cv::Mat>& crops,
   for (int begin = 0; begin < count; begin += batch) {
     const int n = std::min(batch, count - begin);
     for (int i = 0; i < n; ++i) {
-      CropToInput(crops[begin + i], mean, scale,
-                  input->data() + i * sample_size);
+      features::NormalizeCrop(crops[begin + i], preprocessing,
+                              input->data() + i * sample_size);
     }
     const network::Tensor view =
         input->ViewAs(network::Shape{n, 3, side, side});
@@ -784,6 +137,343 @@ PretrainEvaluation EvaluateCrops(const std::vector<cv::Mat>& crops,
   e.accuracy = double(correct) / count;
   e.category_accuracy = double(category_correct) / count;
   return e;
+}
+
+// The input normalisation, measured on the held-out crops (BGR):
+// mean[c] over all their pixels, scale = 1 / (pooled std), where the pooled
+// variance is the per-channel variance around the channel means, averaged
+// over the channels (and at least 1, for a flat image).
+network::Preprocessing MeasurePreprocessing(const std::vector<cv::Mat>& crops) {
+  double sum[3] = {0, 0, 0}, sum_sq = 0;
+  int64_t count = 0;
+  for (const cv::Mat& crop : crops) {
+    for (int y = 0; y < crop.rows; ++y) {
+      const cv::Vec3b* row = crop.ptr<cv::Vec3b>(y);
+      for (int x = 0; x < crop.cols; ++x) {
+        for (int c = 0; c < 3; ++c) {
+          sum[c] += row[x][c];
+          sum_sq += double(row[x][c]) * row[x][c];
+        }
+      }
+    }
+    count += static_cast<int64_t>(crop.rows) * crop.cols;
+  }
+  network::Preprocessing p;
+  p.channel_order = "BGR";
+  p.mean.assign(3, 0.0);
+  for (int c = 0; c < 3; ++c) p.mean[c] = sum[c] / count;
+  const double mean_all = (sum[0] + sum[1] + sum[2]) / (3.0 * count);
+  double variance = sum_sq / (3.0 * count) - mean_all * mean_all;
+  for (int c = 0; c < 3; ++c)
+    variance -= (p.mean[c] - mean_all) * (p.mean[c] - mean_all) / 3.0;
+  p.scale = 1.0 / std::sqrt(std::max(variance, 1.0));
+  return p;
+}
+
+// Adam or SGD (with momentum) over two groups: the weights, with the weight
+// decay, and the biases (".bias" parameters), without.
+std::unique_ptr<network::Optimizer> MakeOptimizer(const PretrainOptions& o,
+                                                  network::Network* net) {
+  std::vector<network::ParameterGroup> groups(2);
+  groups[0].name = "weights";
+  groups[0].weight_decay = o.weight_decay;
+  groups[1].name = "biases";
+  for (auto* p : net->parameters()) {
+    const bool is_bias = p->name.size() >= 5 &&
+                         p->name.compare(p->name.size() - 5, 5, ".bias") == 0;
+    groups[is_bias ? 1 : 0].parameters.push_back(p);
+  }
+  if (o.optimizer == "sgd") {
+    network::SgdOptions sgd;
+    sgd.momentum = o.momentum;
+    return std::make_unique<network::Sgd>(groups, sgd);
+  }
+  return std::make_unique<network::Adam>(groups, network::AdamOptions());
+}
+
+// The held-out set: rendered once per run.
+struct HeldOutSet {
+  std::vector<cv::Mat> crops;
+  std::vector<int> labels;
+};
+
+// One training batch: its renders and the network input made from them.
+struct TrainingBatch {
+  network::Tensor input;  // [B, 3, S, S]
+  std::vector<int> labels;
+  std::vector<cv::Mat> crops;
+};
+
+// The training steps of one invocation, from state->step until every
+// epoch is done, options.max_steps steps were taken or a stop was
+// requested. A step: wait for its batch (the next one renders meanwhile on
+// the pipeline's thread), forward, loss, backward, update; then the step
+// log every log_every steps, the held-out evaluation at the end of an
+// epoch, progress lines, and the checkpoint and logs every
+// checkpoint_every steps and at every epoch's end.
+class TrainingLoop {
+ public:
+  TrainingLoop(const PretrainOptions& o, const PretrainRenderer& renderer,
+               const network::Preprocessing& preprocessing,
+               const HeldOutSet& held_out, const std::string& fingerprint,
+               Clock::time_point run_start, network::Network* net,
+               network::Optimizer* optimizer, PretrainState* state)
+      : o_(o),
+        renderer_(renderer),
+        preprocessing_(preprocessing),
+        held_out_(held_out),
+        fingerprint_(fingerprint),
+        run_start_(run_start),
+        net_(net),
+        optimizer_(optimizer),
+        state_(state),
+        side_(net->input_shape()[1]),
+        num_classes_(PretrainNumClasses(o)),
+        per_category_(PretrainClassesPerCategory(o)),
+        steps_per_epoch_(o.images_per_epoch / o.batch_size),
+        total_steps_(steps_per_epoch_ * o.epochs),
+        first_step_(state->step) {
+    std::string unused;  // Check() has parsed it
+    network::LearningRateSchedule::Parse(o.schedule, o.learning_rate,
+                                         &schedule_, &unused);
+  }
+
+  // False with *error when the loss diverges; *stopped when the run ended
+  // before the last step (the checkpoint is then written).
+  bool Run(bool* stopped, std::string* error) {
+    const int batch = o_.batch_size;
+    // Buffers, allocated once: two batches, so that the next one renders
+    // while the network trains on the current one.
+    std::vector<TrainingBatch> batches(2);
+    for (TrainingBatch& b : batches) {
+      b.input.Resize(network::Shape{batch, 3, side_, side_});
+      b.labels.resize(batch);
+      b.crops.resize(batch);
+    }
+    grad_.Resize(network::Shape{batch, num_classes_});
+    val_input_.Resize(network::Shape{batch, 3, side_, side_});
+    const int64_t end_step =
+        o_.max_steps > 0 ? std::min(total_steps_, first_step_ + o_.max_steps)
+                         : total_steps_;
+    util::BufferPipeline<TrainingBatch> renders(
+        util::Pointers(batches),
+        [&](util::BufferPipeline<TrainingBatch>& pipeline) {
+          for (int64_t s = first_step_; s < end_step; ++s) {
+            TrainingBatch* b = pipeline.Acquire();
+            if (!b) return;
+            RenderBatch(s, b);
+            if (!pipeline.Deliver(b)) return;
+          }
+        });
+    *stopped = false;
+    net_->SetTraining(true);
+    while (state_->step < total_steps_) {
+      if ((o_.max_steps > 0 && steps_this_run_ >= o_.max_steps) ||
+          (o_.stop_requested && o_.stop_requested->load())) {
+        *stopped = true;
+        break;
+      }
+      const auto wait_start = Clock::now();
+      TrainingBatch* current = renders.Next();
+      epoch_render_seconds_ += SecondsSince(wait_start);
+      CHECK(current) << "the render pipeline ended before step "
+                     << state_->step;
+      const bool ok = Step(*current, error);
+      renders.Release(current);
+      if (!ok) return false;
+      if ((state_->step % steps_per_epoch_ == 0 ||
+           state_->step % o_.checkpoint_every == 0) &&
+          !SaveState(SecondsSince(run_start_), error)) {
+        return false;
+      }
+    }
+    return !*stopped || SaveState(SecondsSince(run_start_), error);
+  }
+
+ private:
+  // Images of a step depend on (seed, epoch, index in the epoch) only.
+  void RenderBatch(int64_t step, TrainingBatch* b) const {
+    const int epoch = static_cast<int>(step / steps_per_epoch_);
+    const int64_t index0 = (step % steps_per_epoch_) * o_.batch_size;
+    const int64_t sample_size = 3LL * side_ * side_;
+#pragma omp parallel for schedule(dynamic, 1) num_threads(o_.render_threads)
+    for (int i = 0; i < o_.batch_size; ++i) {
+      b->labels[i] =
+          renderer_.RenderTraining(o_.seed, epoch, index0 + i, &b->crops[i]);
+      features::NormalizeCrop(b->crops[i], preprocessing_,
+                              b->input.data() + i * sample_size);
+    }
+  }
+
+  double LearningRateAt(int64_t step) const {
+    const int epoch = static_cast<int>(step / steps_per_epoch_);
+    double lr = schedule_.At(epoch);
+    if (step < o_.warmup_steps) lr *= double(step + 1) / o_.warmup_steps;
+    return lr;
+  }
+
+  // One optimisation step on `batch`, then its book-keeping.
+  bool Step(const TrainingBatch& batch, std::string* error) {
+    const int64_t step = state_->step;
+    const int epoch = static_cast<int>(step / steps_per_epoch_);
+    net_->SetSeed(
+        PretrainSeed({o_.seed, pretrain_stream::kDropout, uint64_t(step)}));
+    const network::Tensor& logits = net_->Forward(batch.input);
+    const double loss =
+        network::SoftmaxCrossEntropy(logits.data(), batch.labels.data(),
+                                     o_.batch_size, num_classes_, grad_.data());
+    if (!std::isfinite(loss)) {
+      *error = "training diverged at step " + std::to_string(step + 1) +
+               " (loss " + std::to_string(loss) +
+               "); lower --learning_rate (now " +
+               std::to_string(o_.learning_rate) + ")";
+      return false;
+    }
+    const int64_t correct = CountCorrect(logits, batch.labels.data(),
+                                         o_.batch_size, per_category_, nullptr);
+    net_->Backward(grad_);
+    const double lr = LearningRateAt(step);
+    optimizer_->Step(lr);
+    ++state_->step;
+    ++steps_this_run_;
+    state_->epoch.Add(loss, correct, o_.batch_size);
+    state_->window.Add(loss, correct, o_.batch_size);
+    if (state_->step % o_.log_every == 0) LogWindow(epoch, lr);
+    if (state_->step % steps_per_epoch_ == 0) EndEpoch(epoch, lr);
+    if (o_.show_progress &&
+        (SecondsSince(last_print_) >= 5 || state_->step == total_steps_)) {
+      PrintProgress(epoch, loss, lr);
+    }
+    return true;
+  }
+
+  // A row of the step log: the window's means since the last row.
+  void LogWindow(int epoch, double lr) {
+    PretrainStepLog row;
+    row.step = state_->step;
+    row.epoch = epoch + 1;
+    row.learning_rate = lr;
+    row.loss = state_->window.loss();
+    row.accuracy = state_->window.accuracy();
+    const double window_seconds = SecondsSince(window_clock_);
+    row.images_per_second =
+        window_seconds > 0 ? state_->window.images / window_seconds : 0;
+    state_->step_log.push_back(row);
+    state_->window = PretrainCounters();
+    window_clock_ = Clock::now();
+  }
+
+  // The epoch's row, with the held-out evaluation.
+  void EndEpoch(int epoch, double lr) {
+    PretrainEpochStats stats;
+    stats.epoch = epoch + 1;
+    stats.steps = state_->step;
+    stats.learning_rate = lr;
+    stats.train_loss = state_->epoch.loss();
+    stats.train_accuracy = state_->epoch.accuracy();
+    const double seconds = state_->epoch_seconds + SecondsSince(epoch_clock_);
+    stats.seconds = seconds;
+    stats.images_per_second = o_.images_per_epoch / seconds;
+    stats.render_fraction =
+        (state_->epoch_render_seconds + epoch_render_seconds_) / seconds;
+    const PretrainEvaluation e =
+        EvaluateCrops(held_out_.crops, held_out_.labels, preprocessing_,
+                      per_category_, &val_input_, net_);
+    stats.val_loss = e.loss;
+    stats.val_accuracy = e.accuracy;
+    stats.val_category_accuracy = e.category_accuracy;
+    state_->epochs.push_back(stats);
+    state_->epoch = PretrainCounters();
+    state_->epoch_seconds = 0;
+    state_->epoch_render_seconds = 0;
+    epoch_render_seconds_ = 0;
+    epoch_clock_ = Clock::now();
+    if (!o_.show_progress) return;
+    std::fprintf(
+        stderr,
+        "pretrain: epoch %d/%d  train loss %.4f acc %.4f  held-out loss "
+        "%.4f acc %.4f%s (chance %.4f)  %.1fs  %.1f img/s  render wait "
+        "%.0f%%\n",
+        stats.epoch, o_.epochs, stats.train_loss, stats.train_accuracy,
+        stats.val_loss, stats.val_accuracy,
+        o_.target != PretrainTarget::kCategory
+            ? (" category acc " +
+               std::to_string(stats.val_category_accuracy).substr(0, 6))
+                  .c_str()
+            : "",
+        1.0 / num_classes_, stats.seconds, stats.images_per_second,
+        100 * stats.render_fraction);
+  }
+
+  void PrintProgress(int epoch, double loss, double lr) {
+    last_print_ = Clock::now();
+    const double elapsed = SecondsSince(run_start_);
+    const double rate = (state_->step - first_step_) / std::max(elapsed, 1e-9);
+    const double eta = (total_steps_ - state_->step) / std::max(rate, 1e-9);
+    std::fprintf(stderr,
+                 "pretrain: step %lld/%lld (%.1f%%) epoch %d  %.1f img/s  "
+                 "elapsed %s  eta %s  loss %.4f  acc %.4f  lr %.3g\n",
+                 static_cast<long long>(state_->step),
+                 static_cast<long long>(total_steps_),
+                 100.0 * state_->step / total_steps_, epoch + 1,
+                 rate * o_.batch_size, FormatDuration(elapsed).c_str(),
+                 FormatDuration(eta).c_str(), loss,
+                 state_->epoch.steps ? state_->epoch.accuracy()
+                                     : state_->epochs.back().train_accuracy,
+                 lr);
+  }
+
+  // The checkpoint and the logs, with this run's clocks folded into the
+  // state (the epoch so far, and `run_seconds` of this invocation).
+  bool SaveState(double run_seconds, std::string* error) {
+    PretrainState saved = *state_;
+    saved.epoch_seconds = state_->epoch_seconds + SecondsSince(epoch_clock_);
+    saved.epoch_render_seconds =
+        state_->epoch_render_seconds + epoch_render_seconds_;
+    saved.total_seconds = state_->total_seconds + run_seconds;
+    SaveCheckpoint(o_.checkpoint, fingerprint_, *net_, *optimizer_, saved);
+    return WriteLogs(o_, saved, num_classes_, error);
+  }
+
+  const PretrainOptions& o_;
+  const PretrainRenderer& renderer_;
+  const network::Preprocessing& preprocessing_;
+  const HeldOutSet& held_out_;
+  const std::string fingerprint_;  // JSON text
+  const Clock::time_point run_start_;
+  network::Network* net_;
+  network::Optimizer* optimizer_;
+  PretrainState* state_;
+  const int side_, num_classes_, per_category_;
+  const int64_t steps_per_epoch_, total_steps_, first_step_;
+  network::LearningRateSchedule schedule_;
+  network::Tensor grad_;       // [B, classes]
+  network::Tensor val_input_;  // [B, 3, S, S], for the held-out set
+  int64_t steps_this_run_ = 0;
+  Clock::time_point last_print_ = Clock::now() - std::chrono::seconds(10);
+  Clock::time_point epoch_clock_ = Clock::now();
+  Clock::time_point window_clock_ = Clock::now();
+  double epoch_render_seconds_ = 0;  // this run's, in the current epoch
+};
+
+// Writes the trained network with the preprocessing it was trained with.
+bool SaveTrainedModel(const PretrainOptions& o, network::Network& net,
+                      network::Preprocessing preprocessing,
+                      const std::string& fingerprint, std::string* error) {
+  const int side = net.input_shape()[1];
+  network::ModelMetadata metadata;
+  metadata.has_preprocessing = true;
+  preprocessing.input_height = side;
+  preprocessing.input_width = side;
+  preprocessing.context_padding = o.context_padding;
+  metadata.preprocessing = preprocessing;
+  std::ostringstream source;
+  source << "posereg pretrain: " << PretrainTargetName(o.target) << " ("
+         << PretrainNumClasses(o) << " classes, output k = category k / "
+         << PretrainClassesPerCategory(o) << "), crop context_padding "
+         << o.context_padding << " warp, settings " << fingerprint;
+  metadata.source = source.str();
+  return network::SaveModel(o.out, net, metadata, error);
 }
 
 }  // namespace
@@ -988,87 +678,40 @@ bool Pretrain(const PretrainOptions& options_in, PretrainResult* result,
   if (!PretrainArchitecture(o, &spec, error)) return false;
   const int side = spec.input_shape[1];
   const int num_classes = PretrainNumClasses(o);
-  const int per_category = PretrainClassesPerCategory(o);
   const nlohmann::json fingerprint = Fingerprint(o, spec);
+  const std::string fingerprint_text = fingerprint.dump();
   *result = PretrainResult();
   result->num_classes = num_classes;
 
   try {
-    CropRenderer renderer(o, side);
+    PretrainRenderer renderer(o, side);
     if (!renderer.LoadBackgrounds(error)) return false;
 
-    // ---- held-out set (rendered once; also gives the preprocessing).
-    const int num_val = o.val_images;
-    std::vector<cv::Mat> val_crops;
-    std::vector<int> val_labels;
+    // The held-out set, rendered once; it also gives the preprocessing.
+    HeldOutSet held_out;
     {
       const auto start = Clock::now();
-      RenderHeldOut(renderer, o.seed, num_val, &val_crops, &val_labels);
+      RenderHeldOut(renderer, o.seed, o.val_images, &held_out.crops,
+                    &held_out.labels);
       if (o.show_progress) {
         std::fprintf(stderr, "pretrain: %d held-out renders in %.1fs\n",
-                     num_val, SecondsSince(start));
+                     o.val_images, SecondsSince(start));
       }
     }
-    // mean[c] over all held-out pixels; scale = 1 / (pooled std).
-    std::vector<double> mean(3, 0.0);
-    double scale = 1;
-    {
-      double sum[3] = {0, 0, 0}, sum_sq = 0;
-      int64_t count = 0;
-      for (const cv::Mat& crop : val_crops) {
-        for (int y = 0; y < crop.rows; ++y) {
-          const cv::Vec3b* row = crop.ptr<cv::Vec3b>(y);
-          for (int x = 0; x < crop.cols; ++x) {
-            for (int c = 0; c < 3; ++c) {
-              sum[c] += row[x][c];
-              sum_sq += double(row[x][c]) * row[x][c];
-            }
-          }
-        }
-        count += static_cast<int64_t>(crop.rows) * crop.cols;
-      }
-      for (int c = 0; c < 3; ++c) mean[c] = sum[c] / count;
-      const double mean_all = (sum[0] + sum[1] + sum[2]) / (3.0 * count);
-      double variance = sum_sq / (3.0 * count) - mean_all * mean_all;
-      // Per-channel variance around the channel means (pooled).
-      for (int c = 0; c < 3; ++c)
-        variance -= (mean[c] - mean_all) * (mean[c] - mean_all) / 3.0;
-      scale = 1.0 / std::sqrt(std::max(variance, 1.0));
-    }
-    result->mean = mean;
-    result->scale = scale;
+    const network::Preprocessing preprocessing =
+        MeasurePreprocessing(held_out.crops);
+    result->mean = preprocessing.mean;
+    result->scale = preprocessing.scale;
 
-    // ---- network and optimiser.
     network::Network net(spec);
-    net.InitializeParameters(PretrainSeed({o.seed, kInitStream}));
-    const int batch = o.batch_size;
-    net.Reserve(batch);
-    std::vector<network::ParameterGroup> groups(2);
-    groups[0].name = "weights";
-    groups[0].weight_decay = o.weight_decay;
-    groups[1].name = "biases";
-    for (auto* p : net.parameters()) {
-      const bool is_bias = p->name.size() >= 5 &&
-                           p->name.compare(p->name.size() - 5, 5, ".bias") == 0;
-      groups[is_bias ? 1 : 0].parameters.push_back(p);
-    }
-    std::unique_ptr<network::Optimizer> optimizer;
-    if (o.optimizer == "sgd") {
-      network::SgdOptions sgd;
-      sgd.momentum = o.momentum;
-      optimizer = std::make_unique<network::Sgd>(groups, sgd);
-    } else {
-      optimizer =
-          std::make_unique<network::Adam>(groups, network::AdamOptions());
-    }
-    network::LearningRateSchedule schedule;
-    network::LearningRateSchedule::Parse(o.schedule, o.learning_rate, &schedule,
-                                         error);
+    net.InitializeParameters(PretrainSeed({o.seed, pretrain_stream::kInit}));
+    net.Reserve(o.batch_size);
+    const std::unique_ptr<network::Optimizer> optimizer =
+        MakeOptimizer(o, &net);
 
-    TrainingState state;
-    const int64_t steps_per_epoch = o.images_per_epoch / batch;
-    const int64_t total_steps = steps_per_epoch * o.epochs;
-    result->total_steps = total_steps;
+    PretrainState state;
+    result->total_steps =
+        static_cast<int64_t>(o.images_per_epoch / o.batch_size) * o.epochs;
     if (util::FileExists(o.checkpoint)) {
       if (!LoadCheckpoint(o.checkpoint, fingerprint, &net, optimizer.get(),
                           &state, error))
@@ -1077,229 +720,24 @@ bool Pretrain(const PretrainOptions& options_in, PretrainResult* result,
       if (o.show_progress) {
         std::fprintf(stderr, "pretrain: resuming from %s at step %lld/%lld\n",
                      o.checkpoint.c_str(), static_cast<long long>(state.step),
-                     static_cast<long long>(total_steps));
+                     static_cast<long long>(result->total_steps));
       }
     }
 
-    // ---- buffers, allocated once: two batches, so that the worker renders
-    // the next one while the network trains on the current one.
-    const int64_t sample_size = 3LL * side * side;
-    struct Batch {
-      network::Tensor input;
-      std::vector<int> labels;
-      std::vector<cv::Mat> crops;
-    };
-    Batch batches[2];
-    for (Batch& b : batches) {
-      b.input.Resize(network::Shape{batch, 3, side, side});
-      b.labels.resize(batch);
-      b.crops.resize(batch);
-    }
-    network::Tensor grad(network::Shape{batch, num_classes});
-    // Images of a step depend on (seed, epoch, index in the epoch) only.
-    auto render_batch = [&](int64_t step, Batch* b) {
-      const int epoch = static_cast<int>(step / steps_per_epoch);
-      const int64_t index0 = (step % steps_per_epoch) * batch;
-#pragma omp parallel for schedule(dynamic, 1) num_threads(o.render_threads)
-      for (int i = 0; i < batch; ++i) {
-        const uint64_t image_seed = PretrainSeed(
-            {o.seed, kTrainStream, uint64_t(epoch), uint64_t(index0 + i)});
-        b->labels[i] = renderer.Render(image_seed, -1, true, &b->crops[i]);
-        CropToInput(b->crops[i], mean, scale,
-                    b->input.data() + i * sample_size);
-      }
-    };
-    BackgroundWorker worker;
-
-    auto learning_rate_at = [&](int64_t step) {
-      const int epoch = static_cast<int>(step / steps_per_epoch);
-      double lr = schedule.At(epoch);
-      if (step < o.warmup_steps) lr *= double(step + 1) / o.warmup_steps;
-      return lr;
-    };
-
-    network::Tensor val_input(network::Shape{batch, 3, side, side});
-    auto evaluate = [&](double* loss, double* accuracy, double* category) {
-      const PretrainEvaluation e = EvaluateCrops(
-          val_crops, val_labels, mean, scale, per_category, &val_input, &net);
-      *loss = e.loss;
-      *accuracy = e.accuracy;
-      *category = e.category_accuracy;
-    };
-
-    const std::string fingerprint_text = fingerprint.dump();
-    int64_t steps_this_run = 0;
-    auto last_print = Clock::now() - std::chrono::seconds(10);
-    auto epoch_clock = Clock::now();
-    double epoch_render_seconds = 0;
-    auto window_clock = Clock::now();
-    const int64_t first_step = state.step;
+    TrainingLoop loop(o, renderer, preprocessing, held_out, fingerprint_text,
+                      run_start, &net, optimizer.get(), &state);
     bool stopped = false;
-    net.SetTraining(true);
-    int slot = 0;
-    if (state.step < total_steps)
-      worker.Start([&, s = state.step] { render_batch(s, &batches[0]); });
-    while (state.step < total_steps) {
-      if ((o.max_steps > 0 && steps_this_run >= o.max_steps) ||
-          (o.stop_requested && o.stop_requested->load())) {
-        stopped = true;
-        break;
-      }
-      const int64_t step = state.step;
-      const int epoch = static_cast<int>(step / steps_per_epoch);
-      // Wait for this step's batch, then start rendering the next one.
-      const auto wait_start = Clock::now();
-      worker.Wait();
-      epoch_render_seconds += SecondsSince(wait_start);
-      Batch& current = batches[slot];
-      const bool last_of_run =
-          o.max_steps > 0 && steps_this_run + 1 >= o.max_steps;
-      if (step + 1 < total_steps && !last_of_run) {
-        Batch* next = &batches[slot ^ 1];
-        worker.Start([&, next, s = step + 1] { render_batch(s, next); });
-      }
-      slot ^= 1;
-      const network::Tensor& input = current.input;
-      const std::vector<int>& labels = current.labels;
-      // Forward, loss, backward, update.
-      net.SetSeed(PretrainSeed({o.seed, kDropoutStream, uint64_t(step)}));
-      const network::Tensor& logits = net.Forward(input);
-      const double loss = network::SoftmaxCrossEntropy(
-          logits.data(), labels.data(), batch, num_classes, grad.data());
-      if (!std::isfinite(loss)) {
-        *error = "training diverged at step " + std::to_string(step + 1) +
-                 " (loss " + std::to_string(loss) +
-                 "); lower --learning_rate (now " +
-                 std::to_string(o.learning_rate) + ")";
-        return false;
-      }
-      const int64_t correct =
-          CountCorrect(logits, labels.data(), batch, per_category, nullptr);
-      net.Backward(grad);
-      const double lr = learning_rate_at(step);
-      optimizer->Step(lr);
-      ++state.step;
-      ++steps_this_run;
-      state.epoch.Add(loss, correct, batch);
-      state.window.Add(loss, correct, batch);
-
-      if (state.step % o.log_every == 0) {
-        PretrainStepLog row;
-        row.step = state.step;
-        row.epoch = epoch + 1;
-        row.learning_rate = lr;
-        row.loss = state.window.loss();
-        row.accuracy = state.window.accuracy();
-        const double window_seconds = SecondsSince(window_clock);
-        row.images_per_second =
-            window_seconds > 0 ? state.window.images / window_seconds : 0;
-        state.step_log.push_back(row);
-        state.window = Accumulator();
-        window_clock = Clock::now();
-      }
-      const bool end_of_epoch = state.step % steps_per_epoch == 0;
-      if (end_of_epoch) {
-        PretrainEpochStats stats;
-        stats.epoch = epoch + 1;
-        stats.steps = state.step;
-        stats.learning_rate = lr;
-        stats.train_loss = state.epoch.loss();
-        stats.train_accuracy = state.epoch.accuracy();
-        const double seconds = state.epoch_seconds + SecondsSince(epoch_clock);
-        stats.seconds = seconds;
-        stats.images_per_second = o.images_per_epoch / seconds;
-        stats.render_fraction =
-            (state.epoch_render_seconds + epoch_render_seconds) / seconds;
-        evaluate(&stats.val_loss, &stats.val_accuracy,
-                 &stats.val_category_accuracy);
-        state.epochs.push_back(stats);
-        state.epoch = Accumulator();
-        state.epoch_seconds = 0;
-        state.epoch_render_seconds = 0;
-        epoch_render_seconds = 0;
-        epoch_clock = Clock::now();
-        if (o.show_progress) {
-          std::fprintf(
-              stderr,
-              "pretrain: epoch %d/%d  train loss %.4f acc %.4f  held-out loss "
-              "%.4f acc %.4f%s (chance %.4f)  %.1fs  %.1f img/s  render wait "
-              "%.0f%%\n",
-              stats.epoch, o.epochs, stats.train_loss, stats.train_accuracy,
-              stats.val_loss, stats.val_accuracy,
-              o.target != PretrainTarget::kCategory
-                  ? (" category acc " +
-                     std::to_string(stats.val_category_accuracy).substr(0, 6))
-                        .c_str()
-                  : "",
-              1.0 / num_classes, stats.seconds, stats.images_per_second,
-              100 * stats.render_fraction);
-        }
-      }
-      if (o.show_progress &&
-          (SecondsSince(last_print) >= 5 || state.step == total_steps)) {
-        last_print = Clock::now();
-        const double elapsed = SecondsSince(run_start);
-        const double rate = (state.step - first_step) / std::max(elapsed, 1e-9);
-        const double eta = (total_steps - state.step) / std::max(rate, 1e-9);
-        std::fprintf(stderr,
-                     "pretrain: step %lld/%lld (%.1f%%) epoch %d  %.1f img/s  "
-                     "elapsed %s  eta %s  loss %.4f  acc %.4f  lr %.3g\n",
-                     static_cast<long long>(state.step),
-                     static_cast<long long>(total_steps),
-                     100.0 * state.step / total_steps, epoch + 1, rate * batch,
-                     FormatDuration(elapsed).c_str(),
-                     FormatDuration(eta).c_str(), loss,
-                     state.epoch.steps ? state.epoch.accuracy()
-                                       : state.epochs.back().train_accuracy,
-                     lr);
-      }
-      if (end_of_epoch || state.step % o.checkpoint_every == 0) {
-        const double run_seconds = SecondsSince(run_start);
-        TrainingState saved = state;
-        saved.epoch_seconds = state.epoch_seconds + SecondsSince(epoch_clock);
-        saved.epoch_render_seconds =
-            state.epoch_render_seconds + epoch_render_seconds;
-        saved.total_seconds = state.total_seconds + run_seconds;
-        SaveCheckpoint(o.checkpoint, fingerprint_text, net, *optimizer, saved);
-        if (!WriteLogs(o, saved, num_classes, error)) return false;
-      }
-    }
-
+    if (!loop.Run(&stopped, error)) return false;
     result->steps = state.step;
     result->epochs = state.epochs;
     result->step_log = state.step_log;
     result->seconds = SecondsSince(run_start);
     result->total_seconds = state.total_seconds + result->seconds;
-    if (stopped) {
-      TrainingState saved = state;
-      saved.epoch_seconds = state.epoch_seconds + SecondsSince(epoch_clock);
-      saved.epoch_render_seconds =
-          state.epoch_render_seconds + epoch_render_seconds;
-      saved.total_seconds = result->total_seconds;
-      SaveCheckpoint(o.checkpoint, fingerprint_text, net, *optimizer, saved);
-      if (!WriteLogs(o, saved, num_classes, error)) return false;
-      return true;
-    }
+    if (stopped) return true;  // the loop wrote the checkpoint
 
-    // ---- the model, with the preprocessing it was trained with.
-    network::ModelMetadata metadata;
-    metadata.has_preprocessing = true;
-    metadata.preprocessing.mean = mean;
-    metadata.preprocessing.scale = scale;
-    metadata.preprocessing.channel_order = "BGR";
-    metadata.preprocessing.input_height = side;
-    metadata.preprocessing.input_width = side;
-    metadata.preprocessing.context_padding = o.context_padding;
-    {
-      std::ostringstream source;
-      source << "posereg pretrain: " << PretrainTargetName(o.target) << " ("
-             << num_classes << " classes, output k = category k / "
-             << per_category << "), crop context_padding " << o.context_padding
-             << " warp, settings " << fingerprint_text;
-      metadata.source = source.str();
-    }
-    if (!network::SaveModel(o.out, net, metadata, error)) return false;
-    TrainingState saved = state;
+    if (!SaveTrainedModel(o, net, preprocessing, fingerprint_text, error))
+      return false;
+    PretrainState saved = state;
     saved.total_seconds = result->total_seconds;
     if (!WriteLogs(o, saved, num_classes, error)) return false;
     std::remove(o.checkpoint.c_str());  // superseded by the model
@@ -1337,16 +775,15 @@ bool EvaluatePretrainedNetwork(const PretrainOptions& options,
     return false;
   }
   try {
-    CropRenderer renderer(options, input[1]);
+    PretrainRenderer renderer(options, input[1]);
     if (!renderer.LoadBackgrounds(error)) return false;
     std::vector<cv::Mat> crops;
     std::vector<int> labels;
     RenderHeldOut(renderer, seed, num_images, &crops, &labels);
     network::Tensor buffer(
         network::Shape{std::min(num_images, 64), 3, input[1], input[2]});
-    *result =
-        EvaluateCrops(crops, labels, preprocessing.mean, preprocessing.scale,
-                      PretrainClassesPerCategory(options), &buffer, net);
+    *result = EvaluateCrops(crops, labels, preprocessing,
+                            PretrainClassesPerCategory(options), &buffer, net);
   } catch (const std::exception& e) {
     *error = e.what();
     return false;
