@@ -129,11 +129,12 @@ class BufferPipeline {
 
   // The next filled buffer, in the order delivered; blocks while the
   // producer works. nullptr when the producer has returned and every buffer
-  // it delivered was taken, or after Stop. If the producer threw, Next
-  // rethrows its exception in place of that nullptr.
+  // it delivered was taken, or after Finish. If the producer threw, Next
+  // rethrows its exception in place of that nullptr (once).
   Buffer* Next() {
     Buffer* b = nullptr;
-    if (full_.Pop(&b)) return b;
+    // After Finish the delivered buffers left in the queue are discarded.
+    if (!stopped_.load() && full_.Pop(&b)) return b;
     Join();
     if (failure_) {
       std::exception_ptr failure = failure_;
@@ -154,6 +155,7 @@ class BufferPipeline {
     empty_.Close();
     full_.Close();
     Join();
+    failure_ = nullptr;
   }
 
  private:

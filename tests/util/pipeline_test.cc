@@ -5,6 +5,7 @@
 #include <atomic>
 #include <set>
 #include <stdexcept>
+#include <thread>
 #include <vector>
 
 namespace posereg::util {
@@ -153,6 +154,26 @@ TEST(BufferPipelineTest, AProducersExceptionReachesTheConsumerAfterItsItems) {
     EXPECT_STREQ(e.what(), "render failed");
   }
   EXPECT_EQ(pipeline.Next(), nullptr);  // reported once
+}
+
+TEST(BufferPipelineTest, FinishDiscardsDeliveredBuffersAndTheProducersError) {
+  // The producer delivers both buffers and then fails; the consumer takes
+  // none and stops: Next has nothing more to give and nothing to throw.
+  std::vector<Buffer> buffers(2);
+  std::atomic<int> delivered{0};
+  BufferPipeline<Buffer> pipeline(Pointers(buffers), [&](auto& p) {
+    for (int i = 0; i < 2; ++i) {
+      Buffer* b = p.Acquire();
+      b->value = i;
+      p.Deliver(b);
+      ++delivered;
+    }
+    throw std::runtime_error("late failure");
+  });
+  while (delivered.load() < 2) std::this_thread::yield();
+  pipeline.Finish();
+  EXPECT_EQ(pipeline.Next(), nullptr);
+  EXPECT_EQ(pipeline.Next(), nullptr);
 }
 
 TEST(BufferPipelineTest, AnEmptyStreamEndsAtOnce) {
