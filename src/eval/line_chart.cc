@@ -167,8 +167,10 @@ void DrawLineChartInto(cv::Mat* image, const cv::Rect& area,
   }
   cv::putText(*image, options.title, {left, top - 20}, kFont, 0.65, kBlack, 1,
               cv::LINE_AA);
+  // Below the tick labels (at bottom + 20).
   chart::PutCentred(image, options.x_label, (left + right) / 2,
-                    area.y + area.height - 20, 0.5, 1, kBlack);
+                    std::min(bottom + 44, area.y + area.height - 6), 0.5, 1,
+                    kBlack);
   if (!options.y_label.empty()) {
     chart::PutVertical(image, options.y_label, area.x + 12, (top + bottom) / 2,
                        0.5);
