@@ -133,6 +133,7 @@ bool PlanRenderJobs(const RenderDatasetOptions& o, std::vector<RenderJob>* jobs,
       RenderJob job;
       job.class_id = e.class_id;
       job.pose = e.pose;
+      job.label_pose = e.pose;
       const int index = per_class[e.class_id]++;
       std::snprintf(number, sizeof(number), "%06d", index);
       // The source and class in the id keep ids (and so sample ids) unique
@@ -166,6 +167,7 @@ bool PlanRenderJobs(const RenderDatasetOptions& o, std::vector<RenderJob>* jobs,
           DeriveSeed({o.seed, split_hash, 0x9053ull, static_cast<uint64_t>(c),
                       static_cast<uint64_t>(k)}));
       job.pose = SamplePose(o.sampler, c, &pose_rng);
+      job.label_pose = AnnotatedPose(c, job.pose);
       job.sample_seed =
           DeriveSeed({o.seed, split_hash, 0x5A3Full, static_cast<uint64_t>(c),
                       static_cast<uint64_t>(k)});
@@ -251,6 +253,11 @@ bool RenderDataset(const RenderDatasetOptions& o, RenderDatasetStats* stats,
     record.height = o.synth.height;
     record.depth = 3;
     record.objects.push_back(sample.object);
+    data::Viewpoint& viewpoint = *record.objects.back().viewpoint;
+    viewpoint.azimuth = viewpoint.azimuth_coarse = job.label_pose.azimuth;
+    viewpoint.elevation = viewpoint.elevation_coarse =
+        job.label_pose.elevation;
+    viewpoint.theta = job.label_pose.theta;
     std::string local_error;
     // The annotation is written last: its presence means the sample is
     // complete (that is what resuming checks).

@@ -65,7 +65,8 @@ bool RenderDataset(const RenderDatasetOptions& options,
 struct RenderJob {
   int class_id = 0;
   std::string id;
-  PoseDegrees pose;
+  PoseDegrees pose;        // rendered
+  PoseDegrees label_pose;  // annotated (AnnotatedPose of a sampled pose)
   uint64_t sample_seed = 0;
 };
 

@@ -45,7 +45,8 @@ ClassPrior PriorFor(int class_id) {
               3};
     case 2:  // boat
       return {{{90, 35, 0.25}, {270, 35, 0.25}}, 0.5, 10, 8, -5, 40, 4};
-    case 3:  // bottle: rotationally symmetric, uniform azimuth
+    case 3:  // bottle: rotationally symmetric, rendered at any azimuth
+             // (labelled 0: AnnotatedPose)
       return {{}, 1.0, 12, 12, -20, 60, 4};
     case 4:  // bus: front and the front diagonals, sides
       return {{{0, 20, 0.2},
@@ -193,6 +194,21 @@ PoseDegrees SamplePose(SamplerKind kind, int class_id, Random* rng) {
   pose.theta = TruncatedNormal(rng, 0, prior.theta_sd, -4 * prior.theta_sd,
                                4 * prior.theta_sd);
   return CanonicalPose(pose);
+}
+
+PoseDegrees AnnotatedPose(int class_id, PoseDegrees rendered) {
+  constexpr int kBottle = 3;
+  constexpr int kDiningTable = 7;
+  PoseDegrees label = CanonicalPose(rendered);
+  if (class_id == kBottle) {
+    label.azimuth = 0;
+  } else if (class_id == kDiningTable) {
+    // [90, 270) -> [270, 360) u [0, 90): the same table turned half a turn.
+    if (label.azimuth >= 90 && label.azimuth < 270) {
+      label = CanonicalPose({label.azimuth + 180, label.elevation, label.theta});
+    }
+  }
+  return label;
 }
 
 bool ReadPoseList(const std::string& path, std::vector<PoseListEntry>* entries,

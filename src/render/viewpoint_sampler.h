@@ -38,6 +38,19 @@ PoseDegrees SamplePose(SamplerKind kind, int class_id, Random* rng);
 // theta in (-180, 180] (elevation is then clamped to [-90, 90]).
 PoseDegrees CanonicalPose(PoseDegrees pose);
 
+// The pose a PASCAL3D+ annotator gives an object rendered at `rendered`.
+// Annotators give a symmetric object a canonical azimuth (measured on the
+// 2108 VOC 2012 val objects of ../shared/data/pascal3d, docs/render.md):
+//   bottle       (rotationally symmetric): 247 of 248 azimuths in [0, 30),
+//                169 exactly 0: the label's azimuth is 0;
+//   diningtable  (the procedural tables, rectangular or elliptic, look the
+//                same turned by 180 degrees): 19 of 21 azimuths in
+//                [-90, 90): the label's azimuth is folded into [-90, 90)
+//                (written in [0, 360)).
+// Every other category keeps the rendered pose; elevation and theta are
+// kept. Applied to sampled poses only: a pose list holds annotations.
+PoseDegrees AnnotatedPose(int class_id, PoseDegrees rendered);
+
 struct PoseListEntry {
   int class_id = -1;
   std::string source_id;  // "<voc_image_id>_<object_index>" when given

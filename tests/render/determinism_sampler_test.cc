@@ -69,7 +69,9 @@ TEST(RenderDeterminism, SameBytesForAnyThreadCount) {
   for (const auto& [name, bytes] : a) {
     if (name.rfind("Images/", 0) == 0)
       differing += c.count(name) && c.at(name) != bytes;
-    if (name.rfind("CAD/", 0) == 0) EXPECT_EQ(c.at(name), bytes) << name;
+    if (name.rfind("CAD/", 0) == 0) {
+      EXPECT_EQ(c.at(name), bytes) << name;
+    }
   }
   EXPECT_EQ(differing, 12);
   fs::remove_all(base);
@@ -156,6 +158,78 @@ TEST(ViewpointSampler, PoseListFromSharedData) {
   std::vector<RenderJob> jobs;
   ASSERT_TRUE(PlanRenderJobs(o, &jobs, &error)) << error;
   EXPECT_EQ(jobs.size(), 60u);
+}
+
+TEST(ViewpointSampler, SymmetricObjectsGetTheAnnotatorsCanonicalAzimuth) {
+  for (double azimuth : {0.0, 37.5, 90.0, 180.0, 269.9, 359.0}) {
+    const PoseDegrees rendered{azimuth, 12, -3};
+    const PoseDegrees bottle = AnnotatedPose(3, rendered);
+    EXPECT_EQ(bottle.azimuth, 0);
+    EXPECT_EQ(bottle.elevation, 12);
+    EXPECT_EQ(bottle.theta, -3);
+    const PoseDegrees car = AnnotatedPose(5, rendered);
+    EXPECT_EQ(car.azimuth, azimuth);
+    // A table turned by half a turn looks the same: the label is the one of
+    // the two azimuths in [-90, 90) (written in [0, 360)).
+    const PoseDegrees table = AnnotatedPose(7, rendered);
+    const double expected =
+        azimuth >= 90 && azimuth < 270 ? std::fmod(azimuth + 180, 360) : azimuth;
+    EXPECT_NEAR(table.azimuth, expected, 1e-12) << azimuth;
+    EXPECT_TRUE(table.azimuth < 90 || table.azimuth >= 270) << azimuth;
+    EXPECT_EQ(table.elevation, 12);
+  }
+  // Sampled training poses get the label; the rendered pose still turns.
+  RenderDatasetOptions o;
+  o.out_dir = "/nonexistent";
+  o.classes = {3, 7};
+  o.images_per_class = 50;
+  std::vector<RenderJob> jobs;
+  std::string error;
+  ASSERT_TRUE(PlanRenderJobs(o, &jobs, &error)) << error;
+  int turned_bottles = 0, folded_tables = 0;
+  for (const RenderJob& job : jobs) {
+    if (job.class_id == 3) {
+      EXPECT_EQ(job.label_pose.azimuth, 0);
+      turned_bottles += job.pose.azimuth > 1;
+    } else {
+      EXPECT_TRUE(job.label_pose.azimuth < 90 || job.label_pose.azimuth >= 270);
+      folded_tables += job.label_pose.azimuth != job.pose.azimuth;
+    }
+  }
+  EXPECT_GT(turned_bottles, 40);
+  EXPECT_GT(folded_tables, 5);
+}
+
+TEST(ViewpointSampler, CanonicalAzimuthRuleMatchesTheRealAnnotations) {
+  // The rule AnnotatedPose applies is what PASCAL3D+'s annotators did: on
+  // the real VOC 2012 val poses it leaves (almost) every bottle and table
+  // azimuth where it is, within the spread of the annotations.
+  const char* shared = std::getenv("POSEREG_SHARED_DIR");
+  const std::string path =
+      std::string(shared ? shared : POSEREG_SOURCE_DIR "/../shared") +
+      "/data/pascal3d/voc12val_easy_poses.csv";
+  if (!fs::exists(path))
+    GTEST_SKIP() << "no " << path << " (set POSEREG_SHARED_DIR)";
+  std::vector<PoseListEntry> entries;
+  std::string error;
+  ASSERT_TRUE(ReadPoseList(path, &entries, &error)) << error;
+  int bottles = 0, bottles_near = 0, tables = 0, tables_kept = 0;
+  for (const auto& e : entries) {
+    const PoseDegrees label = AnnotatedPose(e.class_id, e.pose);
+    const double difference =
+        std::abs(std::remainder(label.azimuth - e.pose.azimuth, 360.0));
+    if (e.class_id == 3) {
+      ++bottles;
+      bottles_near += difference < 30;
+    } else if (e.class_id == 7) {
+      ++tables;
+      tables_kept += difference < 1e-9;
+    }
+  }
+  EXPECT_EQ(bottles, 248);
+  EXPECT_EQ(bottles_near, 247);  // one bottle at azimuth 256
+  EXPECT_EQ(tables, 21);
+  EXPECT_EQ(tables_kept, 19);  // two at 90 and 91 degrees
 }
 
 TEST(ViewpointSampler, BadPoseListNamesFileLineAndField) {

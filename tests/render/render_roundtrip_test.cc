@@ -122,9 +122,12 @@ TEST(RenderRoundTrip, AnnotationsMatchRenderAndPixels) {
       EXPECT_FALSE(got.difficult);
       ASSERT_TRUE(got.viewpoint.has_value());
       const data::Viewpoint& v = *got.viewpoint;
-      EXPECT_EQ(v.azimuth, job->pose.azimuth);
-      EXPECT_EQ(v.elevation, job->pose.elevation);
-      EXPECT_EQ(v.theta, job->pose.theta);
+      // The annotation is the canonical pose of a symmetric object
+      // (AnnotatedPose); the IoU check below shows that it still explains
+      // the rendered pixels.
+      EXPECT_EQ(v.azimuth, job->label_pose.azimuth);
+      EXPECT_EQ(v.elevation, job->label_pose.elevation);
+      EXPECT_EQ(v.theta, job->label_pose.theta);
       EXPECT_EQ(v.distance, want.object.viewpoint->distance);
       EXPECT_EQ(v.px, want.object.viewpoint->px);
       EXPECT_EQ(v.py, want.object.viewpoint->py);
@@ -163,7 +166,9 @@ TEST(RenderRoundTrip, AnnotationsMatchRenderAndPixels) {
       EXPECT_EQ(box, got.bbox);
       const bool touches_border =
           box[0] == 1 || box[1] == 1 || box[2] == 160 || box[3] == 160;
-      if (touches_border) EXPECT_TRUE(got.truncated) << cls << " " << id;
+      if (touches_border) {
+        EXPECT_TRUE(got.truncated) << cls << " " << id;
+      }
       // Occluded exactly when the hidden part of the mask is large enough.
       int hidden = 0, total = 0;
       for (int i = 0; i < mask.rows; ++i)
@@ -207,8 +212,9 @@ TEST(RenderRoundTrip, TruncationFlagFollowsProjectedCad) {
     const SynthSample t = b.Render(5, pose, 100 + k);
     flagged += t.object.truncated;
     const std::array<double, 4>& box = t.object.bbox;
-    if (box[0] == 1 || box[1] == 1 || box[2] == 128 || box[3] == 128)
+    if (box[0] == 1 || box[1] == 1 || box[2] == 128 || box[3] == 128) {
       EXPECT_TRUE(t.object.truncated);
+    }
   }
   EXPECT_GE(flagged, 8);
 }
