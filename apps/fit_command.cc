@@ -33,7 +33,18 @@ DEFINE_double(learning_rate, 1e-3, "adam/sgd: base learning rate");
 DEFINE_string(schedule, "inverse",
               "adam/sgd: constant | inverse (lr/(1+epoch)) | step:<n>:<gamma>");
 DEFINE_double(momentum, 0.9, "sgd: momentum");
-DEFINE_double(weight_decay, 0.0, "adam/sgd: L2 weight decay");
+DEFINE_double(weight_decay, 0.0,
+              "Every solver: L2 (Tikhonov) term lambda/2 |W|^2 on the head's "
+              "weight matrices (Ceres: in the objective; adam/sgd: weight "
+              "decay)");
+DEFINE_bool(select_best, true,
+            "Keep the iterate with the best validation MedErr, not the last");
+DEFINE_int32(patience, 10,
+             "Stop a stage after this many validations (log rows) without a "
+             "new best validation MedErr (0: never)");
+DEFINE_double(holdout_fraction, 0.1,
+              "Without --val_cache: fraction of each category's training "
+              "objects (by /source_index) held out for validation (0: none)");
 DEFINE_int32(stage1_iterations, 50, "ceres: iterations of stage 1 (MSE)");
 DEFINE_int32(stage2_iterations, 200, "ceres_lbfgs: iterations of stage 2");
 DEFINE_string(line_search, "lbfgs",
@@ -111,6 +122,9 @@ int RunFit(int argc, char** argv) {
   o.schedule = FLAGS_schedule;
   o.momentum = FLAGS_momentum;
   o.weight_decay = FLAGS_weight_decay;
+  o.select_best = FLAGS_select_best;
+  o.patience = FLAGS_patience;
+  o.holdout_fraction = FLAGS_holdout_fraction;
   o.stage1_iterations = FLAGS_stage1_iterations;
   o.stage2_iterations = FLAGS_stage2_iterations;
   o.line_search_direction = FLAGS_line_search;
@@ -154,17 +168,22 @@ int RunFit(int argc, char** argv) {
     train::SaveHeads(FLAGS_out, heads);
     std::printf(
         "| class | train | val | val MedErr (deg) | val Acc@pi/6 | seconds "
-        "|\n");
-    std::printf("|---|---:|---:|---:|---:|---:|\n");
+        "| kept | stop |\n");
+    std::printf("|---|---:|---:|---:|---:|---:|---|---|\n");
     for (const auto& r : results) {
+      const std::string kept =
+          r.selected_stage.empty()
+              ? r.selection
+              : r.selection + " (" + r.selected_stage + " iteration " +
+                    std::to_string(r.selected_iteration) + ")";
       std::printf(
-          "| %s | %lld | %lld | %s | %s | %.1f |\n", r.class_name.c_str(),
-          static_cast<long long>(r.num_train),
+          "| %s | %lld | %lld | %s | %s | %.1f | %s | %s |\n",
+          r.class_name.c_str(), static_cast<long long>(r.num_train),
           static_cast<long long>(r.num_val),
           r.val_mederr_deg >= 0 ? std::to_string(r.val_mederr_deg).c_str()
                                 : "-",
           r.val_acc_pi6 >= 0 ? std::to_string(r.val_acc_pi6).c_str() : "-",
-          r.wall_seconds);
+          r.wall_seconds, kept.c_str(), r.stop_reason.c_str());
     }
     std::printf("heads written to %s; per-iteration log %s\n",
                 FLAGS_out.c_str(), o.log_csv.c_str());

@@ -1,6 +1,7 @@
 #include "cost_functions/head_objective.h"
 
 #include <ceres/jet.h>
+#include <ceres/normal_prior.h>
 #include <glog/logging.h>
 
 #include <algorithm>
@@ -30,6 +31,11 @@ template <int N>
 using Jet = ceres::Jet<double, N>;
 
 // r = Log residual of the raw output and dr/doutput (3 x outputs, row-major).
+// GCC 12 reports the Jets' vectorised derivative lanes as maybe
+// uninitialised here (a false positive: Jet's constructor sets every lane
+// and Log*Error writes every residual); silenced for this function only.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
 void LogResidualAndJacobian(RotationParam param, const double* output,
                             const RotationTarget& target, double* r,
                             double* jacobian) {
@@ -51,6 +57,7 @@ void LogResidualAndJacobian(RotationParam param, const double* output,
     }
   }
 }
+#pragma GCC diagnostic pop
 
 }  // namespace
 
@@ -280,6 +287,27 @@ double HeadObjectiveT<T>::Evaluate(const HeadLoss& loss,
 }
 
 template <typename T>
+std::vector<std::pair<int64_t, int64_t>> PenalisedRanges(
+    network::NetworkT<T>& head) {
+  std::vector<std::pair<int64_t, int64_t>> ranges;
+  const T* flat = head.flat_parameters().data();
+  for (network::ParameterT<T>* parameter : head.parameters()) {
+    if (!IsPenalised(*parameter)) continue;
+    const int64_t begin = parameter->value.data() - flat;
+    ranges.emplace_back(begin, begin + parameter->value.size());
+  }
+  return ranges;
+}
+
+template <typename T>
+HeadFirstOrderFunctionT<T>::HeadFirstOrderFunctionT(
+    HeadObjectiveT<T>* objective, HeadLoss loss, double l2)
+    : objective_(objective), loss_(loss), l2_(l2) {
+  CHECK_GE(l2, 0.0);
+  if (l2_ > 0) penalised_ = PenalisedRanges(*objective_->head());
+}
+
+template <typename T>
 bool HeadFirstOrderFunctionT<T>::Evaluate(const double* parameters,
                                           double* cost,
                                           double* gradient) const {
@@ -293,11 +321,35 @@ bool HeadFirstOrderFunctionT<T>::Evaluate(const double* parameters,
   if (gradient) {
     for (int64_t k = 0; k < p; ++k) gradient[k] = gradient_[k];
   }
+  // The L2 term in double, on the solver's own parameters.
+  double squares = 0;
+  for (const auto& [begin, end] : penalised_) {
+    for (int64_t k = begin; k < end; ++k) {
+      squares += parameters[k] * parameters[k];
+      if (gradient) gradient[k] += l2_ * parameters[k];
+    }
+  }
+  *cost += 0.5 * l2_ * squares;
   return true;
+}
+
+void AddOutputLayerRidge(ceres::Problem* problem, double* weights, int size,
+                         int64_t num_samples, double lambda) {
+  if (!(lambda > 0)) return;
+  // ceres::NormalPrior: r = A (x - b) with A = sqrt(n lambda) I, b = 0.
+  const ceres::Matrix a =
+      std::sqrt(static_cast<double>(num_samples) * lambda) *
+      ceres::Matrix::Identity(size, size);
+  problem->AddResidualBlock(
+      new ceres::NormalPrior(a, ceres::Vector::Zero(size)), nullptr, weights);
 }
 
 template class HeadObjectiveT<float>;
 template class HeadObjectiveT<double>;
+template std::vector<std::pair<int64_t, int64_t>> PenalisedRanges(
+    network::NetworkT<float>& head);
+template std::vector<std::pair<int64_t, int64_t>> PenalisedRanges(
+    network::NetworkT<double>& head);
 template class HeadFirstOrderFunctionT<float>;
 template class HeadFirstOrderFunctionT<double>;
 
@@ -319,7 +371,7 @@ bool OutputLayerCost::Evaluate(double const* const* parameters,
                                double* residuals, double** jacobians) const {
   const double* W = parameters[0];
   const double* b = parameters[1];
-  double o[4], dody[4];
+  double o[4] = {}, dody[4];  // axis-angle uses 3 entries
   for (int k = 0; k < outputs_; ++k) {
     double acc = b[k];
     const double* row = W + k * hidden_dim_;

@@ -32,6 +32,7 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "cost_functions/pose_losses.h"
@@ -117,14 +118,34 @@ class HeadObjectiveT {
 
 using HeadObjective = HeadObjectiveT<float>;
 
+// The parameters the L2 (Tikhonov) term penalises: the weight matrices and
+// kernels (rank >= 2). Biases and BatchNorm's scale and shift are not
+// penalised: they set the output's offset (the output bias starts at the
+// category's mean rotation) and the features' scale, not the fit's
+// complexity.
+template <typename T>
+bool IsPenalised(const network::ParameterT<T>& parameter) {
+  return parameter.shape.rank() >= 2;
+}
+
+// [begin, end) ranges of the penalised parameters in the head's flat
+// parameter buffer.
+template <typename T>
+std::vector<std::pair<int64_t, int64_t>> PenalisedRanges(
+    network::NetworkT<T>& head);
+
 // ceres::FirstOrderFunction over the head's flat parameters (double copies of
 // the network's parameters). Each Evaluate writes the parameters into the
-// head.
+// head. With l2 = lambda > 0 the function is the regularised objective
+//   F(theta) = L(theta) + lambda/2 sum_{k in W} theta_k^2,
+//   dF/dtheta_k = dL/dtheta_k + lambda theta_k   (k in W, else dL/dtheta_k),
+// W the penalised entries (PenalisedRanges): the same term that the
+// first-order solvers' weight decay adds to their gradients.
 template <typename T>
 class HeadFirstOrderFunctionT : public ceres::FirstOrderFunction {
  public:
-  HeadFirstOrderFunctionT(HeadObjectiveT<T>* objective, HeadLoss loss)
-      : objective_(objective), loss_(loss) {}
+  HeadFirstOrderFunctionT(HeadObjectiveT<T>* objective, HeadLoss loss,
+                          double l2 = 0.0);
   bool Evaluate(const double* parameters, double* cost,
                 double* gradient) const override;
   int NumParameters() const override {
@@ -135,9 +156,20 @@ class HeadFirstOrderFunctionT : public ceres::FirstOrderFunction {
  private:
   HeadObjectiveT<T>* objective_;
   HeadLoss loss_;
+  double l2_;
+  std::vector<std::pair<int64_t, int64_t>> penalised_;
   mutable std::vector<T> gradient_;
   mutable int64_t evaluations_ = 0;
 };
+
+// Ridge term of Levenberg-Marquardt on the output layer: one residual block
+// r = sqrt(n lambda) vec(W) on the output weights W (size entries), so that
+// its Ceres cost 1/2 |r|^2 = n lambda/2 |W|^2 is n times HeadFirstOrderFunction's
+// L2 term, as the n per-sample blocks (1/2 sum rho, rho scaled by 2) are n
+// times its mean loss: LM and L-BFGS minimise the same regularised objective.
+// Does nothing when lambda == 0.
+void AddOutputLayerRidge(ceres::Problem* problem, double* weights, int size,
+                         int64_t num_samples, double lambda);
 
 using HeadFirstOrderFunction = HeadFirstOrderFunctionT<float>;
 

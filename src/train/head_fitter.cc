@@ -9,6 +9,7 @@
 #include <cmath>
 #include <cstdio>
 #include <fstream>
+#include <limits>
 #include <numeric>
 #include <random>
 #include <stdexcept>
@@ -16,6 +17,7 @@
 #include "cost_functions/rotation_averaging.h"
 #include "network/model_file.h"
 #include "network/optimizer.h"
+#include "src/eval/metrics.h"
 #include "src/so3/distance.h"
 #include "src/util/atomic_file.h"
 
@@ -32,24 +34,16 @@ double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-double Median(std::vector<double> v) {
-  if (v.empty()) return -1;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
-// Validation errors in degrees.
-std::vector<double> ErrorsDeg(network::Network* head, RotationParam param,
-                              const ClassData& data, int chunk) {
+// MedErr and Acc@pi/6 of the head (inference mode) on a class's data.
+eval::CategoryMetrics Evaluate(network::Network* head, RotationParam param,
+                               const ClassData& data, int chunk) {
   const std::vector<Eigen::Matrix3d> predicted = PredictRotations(
       head, param, data.data.features, data.data.num_samples, chunk);
   std::vector<double> errors(predicted.size());
   for (size_t i = 0; i < predicted.size(); ++i) {
-    errors[i] =
-        so3::RadToDeg(so3::GeodesicDistance(predicted[i], data.rotations[i]));
+    errors[i] = eval::GeodesicErrorDegrees(predicted[i], data.rotations[i]);
   }
-  return errors;
+  return eval::ComputeCategoryMetrics(errors);
 }
 
 network::ParameterT<float>* RequireParameter(network::Network* head,
@@ -117,14 +111,39 @@ struct FitContext {
   // (first-order epochs; Ceres L-BFGS segments and LM solves); after each,
   // the state is written to progress_path. A resumed run skips the units the
   // interrupted one finished (resume_units of them) after loading its state.
-  std::string progress_path;  // empty: no checkpoints
-  std::string fingerprint;
+  // ({} initialisers: FitContext is aggregate-initialised from its first
+  // six members.)
+  std::string progress_path{};  // empty: no checkpoints
+  std::string fingerprint{};
   int units_done = 0;
   int resume_units = 0;
   int checkpoints_written = 0;
   double elapsed_before = 0;      // wall time of the interrupted run(s)
   double validation_seconds = 0;  // spent in ValMedErr, excluded from Elapsed
-  std::vector<std::vector<float>> saved_buffers;
+  std::vector<std::vector<float>> saved_buffers{};
+
+  // Best-iterate selection and early stopping (FitOptions::select_best,
+  // patience), saved in the in-class checkpoints.
+  double best_val = std::numeric_limits<double>::infinity();
+  int best_iteration = -1;  // -1: nothing validated yet
+  std::string best_stage{};
+  double best_cost = 0;
+  std::vector<float> best_parameters{};
+  int stage_index = -1;  // the stage the counters below belong to
+  int validations_since_best = 0;
+  bool stage_stopped = false;  // patience ran out in this stage
+
+  // Called when a stage (0: MSE, 1: stage 2) starts; a resumed run that
+  // starts inside the stage keeps the counters it loaded.
+  void BeginStage(int index) {
+    if (index <= stage_index) return;
+    stage_index = index;
+    validations_since_best = 0;
+    stage_stopped = false;
+  }
+  // A unit of work skipped because its stage stopped early: counted, so
+  // that the sequence of units (and resuming) stays fixed.
+  void SkipUnit() { ++units_done; }
 
   bool resuming() const { return resume_units > 0; }
   // Training wall time so far (validation for the log excluded).
@@ -154,8 +173,9 @@ struct FitContext {
     }
     RecomputeBatchNormStatistics(head, train.data.features,
                                  train.data.num_samples, options.chunk_size);
-    const double mederr = Median(
-        ErrorsDeg(head, options.representation, *val, options.chunk_size));
+    const double mederr =
+        Evaluate(head, options.representation, *val, options.chunk_size)
+            .median_error_deg;
     for (size_t i = 0; i < head->buffers().size(); ++i) {
       std::copy(saved_buffers[i].begin(), saved_buffers[i].end(),
                 head->buffers()[i]->value.data());
@@ -175,7 +195,24 @@ struct FitContext {
     r.val_mederr_deg = ValMedErr();
     r.gradient_evaluations = evaluations;
     last_cost = cost;
+    if (r.val_mederr_deg >= 0) Track(r);
     if (on_record) on_record(r);
+  }
+  // A validated iterate: kept when it is the best so far (ties keep the
+  // earlier one); stops the stage after `patience` validations without one.
+  void Track(const IterationRecord& r) {
+    if (r.val_mederr_deg < best_val) {
+      best_val = r.val_mederr_deg;
+      best_iteration = r.iteration;
+      best_stage = r.stage;
+      best_cost = r.train_cost;
+      const auto& p = head->flat_parameters();
+      best_parameters.assign(p.data(), p.data() + p.size());
+      validations_since_best = 0;
+    } else if (++validations_since_best >= options.patience &&
+               options.patience > 0 && r.stage != "init") {
+      stage_stopped = true;
+    }
   }
   bool OutOfTime() const {
     return options.max_wall_seconds > 0 && Elapsed() > options.max_wall_seconds;
@@ -200,6 +237,21 @@ void FitContext::FinishUnit(network::Optimizer* optimizer) {
     file.SetAttribute("/", "gradient_evaluations", gradient_evaluations);
     file.SetAttribute("/", "last_cost", last_cost);
     file.SetAttribute("/", "elapsed_seconds", Elapsed());
+    file.SetAttribute("/", "best_val", best_val);
+    file.SetAttribute("/", "best_iteration",
+                      static_cast<int64_t>(best_iteration));
+    file.SetAttribute("/", "best_stage", best_stage);
+    file.SetAttribute("/", "best_cost", best_cost);
+    file.SetAttribute("/", "stage_index", static_cast<int64_t>(stage_index));
+    file.SetAttribute("/", "validations_since_best",
+                      static_cast<int64_t>(validations_since_best));
+    file.SetAttribute("/", "stage_stopped",
+                      static_cast<int64_t>(stage_stopped));
+    if (!best_parameters.empty()) {
+      file.Write("/best_parameters",
+                 {static_cast<int64_t>(best_parameters.size())},
+                 best_parameters.data());
+    }
   }
   std::string error;
   if (!util::CommitTemporary(tmp, progress_path, &error))
@@ -234,6 +286,19 @@ bool LoadProgress(FitContext& ctx) {
   ctx.gradient_evaluations = file.GetIntAttribute("/", "gradient_evaluations");
   ctx.last_cost = file.GetDoubleAttribute("/", "last_cost");
   ctx.elapsed_before = file.GetDoubleAttribute("/", "elapsed_seconds");
+  ctx.best_val = file.GetDoubleAttribute("/", "best_val");
+  ctx.best_iteration =
+      static_cast<int>(file.GetIntAttribute("/", "best_iteration"));
+  ctx.best_stage = file.GetStringAttribute("/", "best_stage");
+  ctx.best_cost = file.GetDoubleAttribute("/", "best_cost");
+  ctx.stage_index = static_cast<int>(file.GetIntAttribute("/", "stage_index"));
+  ctx.validations_since_best =
+      static_cast<int>(file.GetIntAttribute("/", "validations_since_best"));
+  ctx.stage_stopped = file.GetIntAttribute("/", "stage_stopped") != 0;
+  ctx.best_parameters.clear();
+  if (file.Exists("/best_parameters")) {
+    ctx.best_parameters = file.ReadFloat("/best_parameters", nullptr);
+  }
   LOG(INFO) << ctx.class_name << ": resuming after " << ctx.resume_units
             << " units of work from " << ctx.progress_path;
   return true;
@@ -259,8 +324,16 @@ void RunFirstOrder(FitContext& ctx) {
   const int m = cost_functions::NumOutputs(o.representation);
   const int batch = static_cast<int>(std::min<int64_t>(o.batch_size, n));
   head->Reserve(batch);
+  // The L2 term on the weight matrices only, as the Ceres objectives have
+  // it (cost_functions::IsPenalised).
+  std::vector<network::ParameterT<float>*> penalised, other;
+  for (network::ParameterT<float>* parameter : head->parameters()) {
+    (cost_functions::IsPenalised(*parameter) ? penalised : other)
+        .push_back(parameter);
+  }
   std::vector<network::ParameterGroup> groups = {
-      {"head", head->parameters(), 1.0, o.weight_decay, false}};
+      {"head", penalised, 1.0, o.weight_decay, false},
+      {"head_unpenalised", other, 1.0, 0.0, false}};
   std::unique_ptr<network::Optimizer> optimizer;
   if (o.solver == Solver::kAdam) {
     optimizer = std::make_unique<network::Adam>(groups, network::AdamOptions());
@@ -300,6 +373,11 @@ void RunFirstOrder(FitContext& ctx) {
     const std::string name = StageName(stage.mse, o.stage2_loss);
     for (int epoch = 0; epoch < stage.epochs; ++epoch, ++global_epoch) {
       if (ctx.AlreadyDone()) continue;
+      ctx.BeginStage(stage.mse ? 0 : 1);
+      if (ctx.stage_stopped) {
+        ctx.SkipUnit();
+        continue;
+      }
       head->SetTraining(true);
       // The shuffle depends only on (seed, epoch), not on the epochs before
       // (hence the reset to 0..n-1): a resumed run repeats it.
@@ -375,8 +453,9 @@ class LoggingCallback : public ceres::IterationCallback {
       ctx_->Record(stage_, offset_ + summary.iteration, summary.cost,
                    evaluations_());
     }
-    return ctx_->OutOfTime() ? ceres::SOLVER_TERMINATE_SUCCESSFULLY
-                             : ceres::SOLVER_CONTINUE;
+    return ctx_->OutOfTime() || ctx_->stage_stopped
+               ? ceres::SOLVER_TERMINATE_SUCCESSFULLY
+               : ceres::SOLVER_CONTINUE;
   }
 
  private:
@@ -408,6 +487,10 @@ void RunGradientProblem(FitContext& ctx, const HeadLoss& loss,
   for (int done = 0; done < max_iterations; done += segment) {
     if (ctx.AlreadyDone()) continue;
     if (ctx.OutOfTime()) return;
+    if (ctx.stage_stopped) {
+      ctx.SkipUnit();
+      continue;
+    }
     RunGradientProblemSegment(ctx, loss, stage,
                               std::min(segment, max_iterations - done));
     ctx.FinishUnit(nullptr);
@@ -424,7 +507,8 @@ void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss,
   std::vector<double> x(p);
   const float* values = head->flat_parameters().data();
   for (int64_t k = 0; k < p; ++k) x[k] = values[k];
-  auto* function = new cost_functions::HeadFirstOrderFunction(&objective, loss);
+  auto* function = new cost_functions::HeadFirstOrderFunction(&objective, loss,
+                                                              o.weight_decay);
   ceres::GradientProblem problem(function);  // takes ownership
   ceres::GradientProblemSolver::Options options;
   options.line_search_direction_type = ParseDirection(o.line_search_direction);
@@ -459,6 +543,10 @@ void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss,
 // inference-mode output with population BatchNorm statistics).
 void RunOutputLayerLm(FitContext& ctx) {
   if (ctx.AlreadyDone()) return;
+  if (ctx.stage_stopped) {
+    ctx.SkipUnit();
+    return;
+  }
   const FitOptions& o = ctx.options;
   network::Network* head = ctx.head;
   const int64_t n = ctx.train.data.num_samples;
@@ -510,6 +598,9 @@ void RunOutputLayerLm(FitContext& ctx) {
             hidden_dim, &ctx.train.data.targets[i]),
         robust.get(), W.data(), b.data());
   }
+  cost_functions::AddOutputLayerRidge(&problem, W.data(),
+                                      static_cast<int>(W.size()), n,
+                                      o.weight_decay);
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
   options.max_num_iterations = o.lm_iterations;
@@ -558,8 +649,12 @@ void RunOutputLayerLm(FitContext& ctx) {
 
 void RunCeres(FitContext& ctx) {
   const FitOptions& o = ctx.options;
-  if (o.stage1) RunGradientProblem(ctx, MseLoss(), "mse", o.stage1_iterations);
+  if (o.stage1) {
+    ctx.BeginStage(0);
+    RunGradientProblem(ctx, MseLoss(), "mse", o.stage1_iterations);
+  }
   if (!o.stage2 || ctx.OutOfTime()) return;
+  ctx.BeginStage(1);
   const std::string stage = o.stage2_loss.ToString();
   if (o.solver == Solver::kCeresLbfgs) {
     RunGradientProblem(ctx, o.stage2_loss, stage, o.stage2_iterations);
@@ -640,13 +735,62 @@ bool FitOptions::Check(std::string* error) const {
   if (lbfgs_segment_iterations < 1) return fail("--lbfgs_segment must be >= 1");
   if (interrupt_after_checkpoints < 0)
     return fail("interrupt_after_checkpoints must be >= 0");
+  if (!(weight_decay >= 0))
+    return fail("--weight_decay must be >= 0, got " +
+                std::to_string(weight_decay));
+  if (patience < 0)
+    return fail("--patience must be >= 0, got " + std::to_string(patience));
+  if (!(holdout_fraction >= 0 && holdout_fraction < 1))
+    return fail("--holdout_fraction must be in [0, 1), got " +
+                std::to_string(holdout_fraction));
   return true;
 }
 
 ClassData GatherClass(const features::FeatureCache& cache, int32_t class_id) {
+  return GatherRows(cache, cache.IndicesOfClass(class_id));
+}
+
+HoldoutSplit SplitBySource(const features::FeatureCache& cache,
+                           int32_t class_id, double fraction, uint64_t seed) {
+  const std::vector<int64_t> rows = cache.IndicesOfClass(class_id);
+  std::vector<int32_t> sources;
+  for (int64_t row : rows) sources.push_back(cache.source_index[row]);
+  std::sort(sources.begin(), sources.end());
+  sources.erase(std::unique(sources.begin(), sources.end()), sources.end());
+  const int64_t count = static_cast<int64_t>(sources.size());
+  int64_t held = 0;
+  if (count >= 2 && fraction > 0) {
+    held = std::clamp<int64_t>(std::llround(fraction * count), 1, count - 1);
+  }
+  // The held-out objects: the first `held` in an order given by a hash of
+  // (seed, source), so the split depends on neither row order nor the other
+  // classes (splitmix64 finaliser).
+  auto hash = [seed](int32_t source) {
+    uint64_t z = seed * 0x9E3779B97F4A7C15ULL +
+                 static_cast<uint64_t>(static_cast<uint32_t>(source));
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+  };
+  std::sort(sources.begin(), sources.end(), [&](int32_t a, int32_t b) {
+    const uint64_t ha = hash(a), hb = hash(b);
+    return ha != hb ? ha < hb : a < b;
+  });
+  sources.resize(held);
+  std::sort(sources.begin(), sources.end());
+  HoldoutSplit split;
+  for (int64_t row : rows) {
+    const bool out = std::binary_search(sources.begin(), sources.end(),
+                                        cache.source_index[row]);
+    (out ? split.holdout_rows : split.train_rows).push_back(row);
+  }
+  return split;
+}
+
+ClassData GatherRows(const features::FeatureCache& cache,
+                     const std::vector<int64_t>& rows) {
   ClassData out;
   const int64_t d = cache.metadata.feature_dim;
-  const std::vector<int64_t> rows = cache.IndicesOfClass(class_id);
   const bool consecutive =
       !rows.empty() &&
       rows.back() - rows.front() + 1 == static_cast<int64_t>(rows.size());
@@ -764,29 +908,57 @@ HeadFitResult FitHead(
   } else {
     RunCeres(ctx);
   }
+  HeadFitResult result;
+  result.selected_iteration = ctx.iteration;
+  result.selection = "last iterate";
+  // The kept head: the best validated iterate (its parameters, then the
+  // BatchNorm statistics it was scored with).
+  const bool restore_best = options.select_best && ctx.best_iteration >= 0 &&
+                            !ctx.best_parameters.empty();
+  if (restore_best) {
+    std::copy(ctx.best_parameters.begin(), ctx.best_parameters.end(),
+              head->flat_parameters().data());
+    result.selected_stage = ctx.best_stage;
+    result.selected_iteration = ctx.best_iteration;
+    result.selection = "best validation MedErr";
+  }
   // Inference uses the population statistics of the training features
   // ("precise BN"), for every solver: the running averages of a first-order
   // run lag behind its last parameters, and the Ceres objectives never
-  // produce them. ceres_lm ends with an LM solve on exactly these statistics.
-  if (options.solver != Solver::kCeresLm) {
+  // produce them. ceres_lm ends with an LM solve on exactly these statistics
+  // (unless an earlier iterate is kept).
+  if (options.solver != Solver::kCeresLm || restore_best) {
     RecomputeBatchNormStatistics(head, train.data.features,
                                  train.data.num_samples, options.chunk_size);
   }
-  HeadFitResult result;
   result.class_name = class_name;
   result.num_train = train.data.num_samples;
   result.num_val = val ? val->data.num_samples : 0;
   result.wall_seconds = ctx.Elapsed();
   result.final_train_cost = ctx.last_cost;
   result.gradient_evaluations = ctx.gradient_evaluations;
-  result.stop_reason = ctx.OutOfTime() ? "time limit" : "finished";
+  result.stop_reason = ctx.OutOfTime()      ? "time limit"
+                       : ctx.stage_stopped ? "early stop (patience)"
+                                           : "finished";
   if (val && val->data.num_samples > 0) {
-    const std::vector<double> errors =
-        ErrorsDeg(head, options.representation, *val, options.chunk_size);
-    result.val_mederr_deg = Median(errors);
-    result.val_acc_pi6 = std::count_if(errors.begin(), errors.end(),
-                                       [](double e) { return e <= 30.0; }) /
-                         static_cast<double>(errors.size());
+    const eval::CategoryMetrics metrics =
+        Evaluate(head, options.representation, *val, options.chunk_size);
+    result.val_mederr_deg = metrics.median_error_deg;
+    result.val_acc_pi6 = metrics.accuracy;
+  }
+  // The log says which iterate was kept and why: a row with stage
+  // "selected:<stage of the kept iterate>", its iteration and scores.
+  if (on_record) {
+    IterationRecord r;
+    r.class_name = class_name;
+    r.solver = SolverName(options.solver);
+    r.stage = "selected:" + (restore_best ? ctx.best_stage : "last");
+    r.iteration = result.selected_iteration;
+    r.wall_seconds = ctx.Elapsed();
+    r.train_cost = restore_best ? ctx.best_cost : ctx.last_cost;
+    r.val_mederr_deg = result.val_mederr_deg;
+    r.gradient_evaluations = ctx.gradient_evaluations;
+    on_record(r);
   }
   return result;
 }
@@ -867,7 +1039,9 @@ std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim,
        "|" + std::to_string(o.batch_norm) + "|" +
        std::to_string(o.init_from_mean) + "|" +
        std::to_string(o.init_output_scale) + "|" + std::to_string(feature_dim) +
-       "|" + std::to_string(num_train);
+       "|" + std::to_string(num_train) + "|" + std::to_string(o.select_best) +
+       "|" + std::to_string(o.patience) + "|" +
+       std::to_string(o.holdout_fraction);
   return s;
 }
 
@@ -905,12 +1079,20 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
   std::vector<HeadFitResult> results;
   for (size_t cls = 0; cls < train.metadata.class_names.size(); ++cls) {
     const std::string& name = train.metadata.class_names[cls];
-    ClassData data = GatherClass(train, static_cast<int32_t>(cls));
+    ClassData data, val_data;
+    if (!val && options.holdout_fraction > 0) {
+      const HoldoutSplit split =
+          SplitBySource(train, static_cast<int32_t>(cls),
+                        options.holdout_fraction, options.seed);
+      data = GatherRows(train, split.train_rows);
+      val_data = GatherRows(train, split.holdout_rows);
+    } else {
+      data = GatherClass(train, static_cast<int32_t>(cls));
+      if (val) val_data = GatherClass(*val, static_cast<int32_t>(cls));
+    }
     if (data.data.num_samples == 0) continue;
-    ClassData val_data;
-    if (val) val_data = GatherClass(*val, static_cast<int32_t>(cls));
     const ClassData* val_ptr =
-        val && val_data.data.num_samples > 0 ? &val_data : nullptr;
+        val_data.data.num_samples > 0 ? &val_data : nullptr;
     const std::string fingerprint = OptionsFingerprint(
         options, train.metadata.feature_dim, data.data.num_samples);
     // Resume: a finished class's checkpoint with the same settings is reused.
@@ -935,12 +1117,11 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
               file.GetIntAttribute("/", "gradient_evaluations");
           r.stop_reason = "resumed from checkpoint";
           if (val_ptr) {
-            const auto errors = ErrorsDeg(head.get(), options.representation,
-                                          val_data, options.chunk_size);
-            r.val_mederr_deg = Median(errors);
-            r.val_acc_pi6 = std::count_if(errors.begin(), errors.end(),
-                                          [](double e) { return e <= 30.0; }) /
-                            static_cast<double>(errors.size());
+            const eval::CategoryMetrics metrics =
+                Evaluate(head.get(), options.representation, val_data,
+                         options.chunk_size);
+            r.val_mederr_deg = metrics.median_error_deg;
+            r.val_acc_pi6 = metrics.accuracy;
           }
           heads->heads[cls] = std::move(head);
           results.push_back(r);
@@ -956,7 +1137,7 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
               << " head on " << data.data.num_samples << " samples ("
               << (val_ptr ? std::to_string(val_data.data.num_samples)
                           : std::string("no"))
-              << " validation)";
+              << (val_ptr && !val ? " held-out" : "") << " validation)";
     HeadFitResult r = FitHead(
         options, name, data, val_ptr, head.get(),
         [&](const IterationRecord& rec) { log.Write(rec); },

@@ -54,7 +54,23 @@ struct FitOptions {
   double learning_rate = 1e-3;
   std::string schedule = "inverse";  // lr / (1 + epoch), restarted per stage
   double momentum = 0.9;             // SGD
+
+  // Every solver: the L2 (Tikhonov) term lambda/2 |W|^2 on the head's weight
+  // matrices (cost_functions::IsPenalised), added to the objective of both
+  // stages: in the Ceres L-BFGS cost and gradient, as a ridge residual block
+  // in LM, as weight decay (gradient += lambda w) in Adam and SGD.
   double weight_decay = 0.0;
+
+  // Model selection on held-out data. Every validation (at each log row)
+  // scores the head by its validation MedErr; the head that is kept is the
+  // best-scoring one of the whole fit (the mean-rotation start included),
+  // not the last. A stage stops early after `patience` validations in a row
+  // without a new best (0: never). Without a validation cache, a fraction
+  // of the training objects (split by /source_index, so that the jittered
+  // and mirrored rows of one object stay on one side) is held out for it.
+  bool select_best = true;
+  int patience = 10;
+  double holdout_fraction = 0.1;
 
   // Ceres solvers.
   int stage1_iterations = 50;
@@ -116,6 +132,10 @@ struct HeadFitResult {
   double val_acc_pi6 = -1;
   int64_t gradient_evaluations = 0;
   std::string stop_reason;
+  // The kept head: its log row (stage, iteration) and why it was kept.
+  std::string selected_stage;
+  int selected_iteration = -1;
+  std::string selection;  // "best validation MedErr" or "last iterate"
 };
 
 // A trained set of heads, one per class present in the training cache.
@@ -139,6 +159,19 @@ struct ClassData {
   std::vector<Eigen::Matrix3d> rotations;
 };
 ClassData GatherClass(const features::FeatureCache& cache, int32_t class_id);
+// The given rows (cache order kept), in place when they are consecutive.
+ClassData GatherRows(const features::FeatureCache& cache,
+                     const std::vector<int64_t>& rows);
+
+// A class's rows split into training and held-out rows by source object:
+// round(fraction x objects) of the class's distinct /source_index values
+// (at least 1, at most all but 1; none below 2 objects), chosen by a hash of
+// (seed, source), are held out with all their rows.
+struct HoldoutSplit {
+  std::vector<int64_t> train_rows, holdout_rows;
+};
+HoldoutSplit SplitBySource(const features::FeatureCache& cache,
+                           int32_t class_id, double fraction, uint64_t seed);
 
 // Head predictions (inference mode) for N feature rows, as rotations.
 std::vector<Eigen::Matrix3d> PredictRotations(

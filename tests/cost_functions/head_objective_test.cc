@@ -68,13 +68,14 @@ std::vector<HeadLoss> AllLossKinds() {
 // the tolerance; a ReLU kink inside [theta - h, theta + h] would make the
 // one-sided differences disagree, so such parameters are counted (there
 // should be almost none at this step) instead of compared.
-TEST(HeadObjectiveTest, GradientMatchesCentralDifferencesInDoublePrecision) {
+// With l2 > 0 the same check covers the L2 (Tikhonov) term's gradient.
+void ExpectGradientMatchesCentralDifferences(double l2) {
   for (RotationParam param :
        {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
     for (const HeadLoss& loss : AllLossKinds()) {
       Fixture<double> f = MakeFixture<double>(param, 3);
       HeadObjectiveT<double> objective(f.head.get(), param, &f.data, 5);
-      HeadFirstOrderFunctionT<double> function(&objective, loss);
+      HeadFirstOrderFunctionT<double> function(&objective, loss, l2);
       const int p = function.NumParameters();
       std::vector<double> theta(f.head->flat_parameters().data(),
                                 f.head->flat_parameters().data() + p);
@@ -103,13 +104,133 @@ TEST(HeadObjectiveTest, GradientMatchesCentralDifferencesInDoublePrecision) {
             std::abs(numeric - gradient[k]) / std::max(1.0, std::abs(numeric));
         worst = std::max(worst, error);
         EXPECT_LT(error, 1e-6)
-            << loss.ToString() << " parameter " << k << ": analytic "
-            << gradient[k] << ", numeric " << numeric;
+            << loss.ToString() << " l2 " << l2 << " parameter " << k
+            << ": analytic " << gradient[k] << ", numeric " << numeric;
       }
       EXPECT_LE(kinks, 1) << loss.ToString();
-      RecordProperty(
-          loss.ToString() + (param == RotationParam::kAxisAngle ? "_aa" : "_q"),
-          std::to_string(worst));
+      ::testing::Test::RecordProperty(loss.ToString() +
+                         (param == RotationParam::kAxisAngle ? "_aa" : "_q") +
+                         (l2 > 0 ? "_l2" : ""),
+                     std::to_string(worst));
+    }
+  }
+}
+
+TEST(HeadObjectiveTest, GradientMatchesCentralDifferencesInDoublePrecision) {
+  ExpectGradientMatchesCentralDifferences(0.0);
+}
+
+TEST(HeadObjectiveTest, RegularisedGradientMatchesCentralDifferences) {
+  ExpectGradientMatchesCentralDifferences(0.3);
+}
+
+// The L2 term is lambda/2 |W|^2 over the weight matrices exactly: the
+// regularised cost and gradient minus the plain ones are that term and
+// lambda W, and zero on biases and BatchNorm's scale and shift.
+TEST(HeadObjectiveTest, L2TermPenalisesTheWeightMatricesOnly) {
+  const double lambda = 0.25;
+  Fixture<double> f = MakeFixture<double>(RotationParam::kAxisAngle, 4);
+  HeadObjectiveT<double> objective(f.head.get(), RotationParam::kAxisAngle,
+                                   &f.data, 5);
+  HeadLoss loss;
+  HeadFirstOrderFunctionT<double> plain(&objective, loss);
+  HeadFirstOrderFunctionT<double> regularised(&objective, loss, lambda);
+  const int p = plain.NumParameters();
+  std::vector<double> theta(f.head->flat_parameters().data(),
+                            f.head->flat_parameters().data() + p);
+  std::vector<double> g0(p), g1(p);
+  double c0 = 0, c1 = 0;
+  ASSERT_TRUE(plain.Evaluate(theta.data(), &c0, g0.data()));
+  ASSERT_TRUE(regularised.Evaluate(theta.data(), &c1, g1.data()));
+  // Independently of PenalisedRanges: walk the parameters by name.
+  std::vector<bool> penalised(p, false);
+  double squares = 0;
+  int64_t offset = 0, weight_entries = 0;
+  for (network::ParameterT<double>* parameter : f.head->parameters()) {
+    const bool matrix = parameter->name.rfind("fc", 0) == 0 &&
+                        parameter->name.find(".weight") != std::string::npos;
+    for (int64_t k = 0; k < parameter->value.size(); ++k) {
+      penalised[offset + k] = matrix;
+      if (matrix) squares += theta[offset + k] * theta[offset + k];
+    }
+    weight_entries += matrix ? parameter->value.size() : 0;
+    offset += parameter->value.size();
+  }
+  ASSERT_EQ(offset, p);
+  EXPECT_EQ(weight_entries, 6 * 5 + 5 * 4 + 4 * 3);
+  EXPECT_NEAR(c1 - c0, 0.5 * lambda * squares, 1e-12);
+  for (int k = 0; k < p; ++k) {
+    EXPECT_NEAR(g1[k] - g0[k], penalised[k] ? lambda * theta[k] : 0.0, 1e-12)
+        << "parameter " << k;
+  }
+}
+
+// Levenberg-Marquardt's ridge block: the problem's cost is the per-sample
+// blocks' plus n lambda/2 |W|^2 (n times the L-BFGS objective's term), and
+// its gradient (Ceres's, from the blocks' Jacobians) matches central
+// differences of its cost.
+TEST(HeadObjectiveTest, OutputLayerRidgeIsTheScaledL2Term) {
+  std::mt19937 rng(9);
+  std::normal_distribution<double> n(0, 1);
+  const int hidden_dim = 5, samples = 7;
+  const double lambda = 0.4;
+  for (RotationParam param :
+       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+    const int outputs = NumOutputs(param);
+    std::vector<float> hidden(samples * hidden_dim);
+    for (float& x : hidden) x = static_cast<float>(n(rng));
+    std::vector<RotationTarget> targets;
+    for (int i = 0; i < samples; ++i) targets.emplace_back(RandomRotation(&rng));
+    std::vector<double> W(outputs * hidden_dim), b(outputs);
+    for (double& w : W) w = 0.3 * n(rng);
+    for (double& v : b) v = 0.3 * n(rng);
+    auto build = [&](ceres::Problem* problem, double ridge) {
+      for (int i = 0; i < samples; ++i) {
+        problem->AddResidualBlock(
+            new OutputLayerCost(param, so3::kPi,
+                                hidden.data() + i * hidden_dim, hidden_dim,
+                                &targets[i]),
+            nullptr, W.data(), b.data());
+      }
+      AddOutputLayerRidge(problem, W.data(), static_cast<int>(W.size()),
+                          samples, ridge);
+    };
+    ceres::Problem plain, ridge;
+    build(&plain, 0.0);
+    build(&ridge, lambda);
+    EXPECT_EQ(plain.NumResidualBlocks(), samples);
+    EXPECT_EQ(ridge.NumResidualBlocks(), samples + 1);
+    double squares = 0;
+    for (double w : W) squares += w * w;
+    double c0 = 0, c1 = 0;
+    std::vector<double> gradient;
+    ASSERT_TRUE(plain.Evaluate(ceres::Problem::EvaluateOptions(), &c0, nullptr,
+                               nullptr, nullptr));
+    ASSERT_TRUE(ridge.Evaluate(ceres::Problem::EvaluateOptions(), &c1, nullptr,
+                               &gradient, nullptr));
+    EXPECT_NEAR(c1 - c0, samples * lambda / 2 * squares, 1e-12);
+    // Gradient over (W, b) in the order the blocks were added.
+    ASSERT_EQ(gradient.size(), W.size() + b.size());
+    auto cost_at = [&](std::vector<double>* block, int k, double value) {
+      const double saved = (*block)[k];
+      (*block)[k] = value;
+      double c = 0;
+      ridge.Evaluate(ceres::Problem::EvaluateOptions(), &c, nullptr, nullptr,
+                     nullptr);
+      (*block)[k] = saved;
+      return c;
+    };
+    for (size_t k = 0; k < W.size(); ++k) {
+      const double numeric = (cost_at(&W, k, W[k] + 1e-6) -
+                              cost_at(&W, k, W[k] - 1e-6)) /
+                             2e-6;
+      EXPECT_NEAR(gradient[k], numeric, 1e-6) << "W " << k;
+    }
+    for (size_t k = 0; k < b.size(); ++k) {
+      const double numeric = (cost_at(&b, k, b[k] + 1e-6) -
+                              cost_at(&b, k, b[k] - 1e-6)) /
+                             2e-6;
+      EXPECT_NEAR(gradient[W.size() + k], numeric, 1e-6) << "b " << k;
     }
   }
 }

@@ -4,7 +4,9 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
+#include <set>
 #include <cstdlib>
 #include <string>
 
@@ -209,6 +211,191 @@ TEST(GatherClassTest, ConsecutiveRowsInPlaceOthersCopied) {
     for (int k = 0; k < 5; ++k) {
       EXPECT_EQ(in_place.rotations[k], copied.rotations[k]);
     }
+  }
+}
+
+// The held-out split keeps every object's rows on one side: a cache with
+// several rows per source object (as pose jittering and flips make), split
+// for every class, holds each source on exactly one side, holds out about
+// the requested fraction of the objects, and depends on the seed.
+TEST(HoldoutSplitTest, NeverSeparatesTheRowsOfOneSourceObject) {
+  features::SyntheticCacheOptions o;
+  o.class_names = {"car", "chair"};
+  o.samples_per_class = 252;
+  o.feature_dim = 4;
+  features::FeatureCache cache = features::MakeSyntheticCache(o);
+  // Six rows per object (42 objects per class, numbered across classes),
+  // rows of one object not all adjacent: every third row of a block of 18
+  // belongs together.
+  for (int64_t i = 0; i < cache.num_samples; ++i) {
+    const int64_t block = i / 18, within = i % 18;
+    cache.source_index[i] = static_cast<int32_t>(block * 3 + within % 3);
+  }
+  for (int32_t c = 0; c < 2; ++c) {
+    const HoldoutSplit split = SplitBySource(cache, c, 0.2, 1);
+    std::set<int32_t> train_sources, held_sources;
+    for (int64_t row : split.train_rows) {
+      EXPECT_EQ(cache.class_ids[row], c);
+      train_sources.insert(cache.source_index[row]);
+    }
+    for (int64_t row : split.holdout_rows) {
+      EXPECT_EQ(cache.class_ids[row], c);
+      held_sources.insert(cache.source_index[row]);
+    }
+    for (int32_t s : held_sources) EXPECT_EQ(train_sources.count(s), 0u) << s;
+    EXPECT_EQ(split.train_rows.size() + split.holdout_rows.size(), 252u);
+    EXPECT_EQ(held_sources.size(), 8u);  // round(0.2 x 42 objects)
+    EXPECT_EQ(split.holdout_rows.size(), 48u);
+    EXPECT_TRUE(
+        std::is_sorted(split.train_rows.begin(), split.train_rows.end()));
+    EXPECT_NE(SplitBySource(cache, c, 0.2, 2).holdout_rows,
+              split.holdout_rows);
+  }
+  // One object cannot be split; two always keep one for training.
+  features::FeatureCache one = cache;
+  std::fill(one.source_index.begin(), one.source_index.end(), 5);
+  EXPECT_TRUE(SplitBySource(one, 0, 0.5, 1).holdout_rows.empty());
+  EXPECT_EQ(SplitBySource(one, 0, 0.5, 1).train_rows.size(), 252u);
+}
+
+// Best-iterate selection: the kept head is the one of the logged row with
+// the best validation MedErr (its parameters, scored the same way), and the
+// log's final "selected:" row names it. The validation features come from
+// another embedding, so their error wanders as training goes on and the
+// best iterate is an early one, not the last; without selection the last
+// one is kept.
+TEST(SelectionTest, KeepsTheParametersOfTheLoggedBestIteration) {
+  const features::FeatureCache train = Cache(40, 2);
+  features::SyntheticCacheOptions other;
+  other.class_names = {"car", "chair"};
+  other.samples_per_class = 100;
+  other.feature_dim = 64;
+  other.hidden_dim = 32;
+  other.embedding_seed = 12;
+  other.sample_seed = 3;
+  const features::FeatureCache val = features::MakeSyntheticCache(other);
+  for (Solver solver : {Solver::kCeresLbfgs, Solver::kAdam}) {
+    FitOptions o = SmallHead(solver, RotationParam::kAxisAngle);
+    o.hidden = {64};
+    o.stage1_iterations = 20;
+    o.stage2_iterations = 150;
+    o.stage1_epochs = 5;
+    o.stage2_epochs = 60;
+    o.batch_size = 8;
+    o.learning_rate = 1e-2;  // Adam: big steps, a wandering validation error
+    o.schedule = "constant";
+    o.log_every = 1;
+    o.patience = 0;  // the whole path, to compare with the last iterate
+    const ClassData data = GatherClass(train, 0);
+    const ClassData held = GatherClass(val, 0);
+    std::vector<IterationRecord> rows;
+    auto head = MakeHead(o, 64, 5);
+    const HeadFitResult kept = FitHead(
+        o, "car", data, &held, head.get(),
+        [&](const IterationRecord& r) { rows.push_back(r); });
+    ASSERT_GE(rows.size(), 3u);
+    const IterationRecord selected = rows.back();
+    rows.pop_back();
+    const IterationRecord last = rows.back();
+    const auto best = std::min_element(
+        rows.begin(), rows.end(), [](const auto& a, const auto& b) {
+          return a.val_mederr_deg < b.val_mederr_deg;
+        });
+    EXPECT_EQ(kept.selection, "best validation MedErr");
+    EXPECT_EQ(kept.selected_iteration, best->iteration) << SolverName(solver);
+    EXPECT_EQ(kept.selected_stage, best->stage);
+    EXPECT_EQ(selected.stage, "selected:" + best->stage);
+    EXPECT_EQ(selected.iteration, best->iteration);
+    EXPECT_DOUBLE_EQ(kept.val_mederr_deg, best->val_mederr_deg);
+    EXPECT_DOUBLE_EQ(selected.val_mederr_deg, best->val_mederr_deg);
+    EXPECT_LT(best->val_mederr_deg, last.val_mederr_deg - 0.1)
+        << SolverName(solver) << ": the best is not earlier than the last";
+    EXPECT_LT(best->iteration, last.iteration);
+
+    FitOptions no_selection = o;
+    no_selection.select_best = false;
+    auto plain = MakeHead(no_selection, 64, 5);
+    std::vector<IterationRecord> plain_rows;
+    const HeadFitResult final_head = FitHead(
+        no_selection, "car", data, &held, plain.get(),
+        [&](const IterationRecord& r) { plain_rows.push_back(r); });
+    EXPECT_EQ(final_head.selection, "last iterate");
+    EXPECT_EQ(plain_rows.back().stage, "selected:last");
+    EXPECT_DOUBLE_EQ(final_head.val_mederr_deg, last.val_mederr_deg)
+        << SolverName(solver);
+  }
+}
+
+// Early stopping: with a patience, a stage ends after that many validations
+// without a new best, so the fit takes fewer gradient evaluations and still
+// keeps the best iterate it saw.
+TEST(SelectionTest, PatienceStopsAStageEarly) {
+  const features::FeatureCache train = Cache(40, 2);
+  const features::FeatureCache val = Cache(100, 3);
+  FitOptions o = SmallHead(Solver::kCeresLbfgs, RotationParam::kAxisAngle);
+  o.hidden = {64};
+  o.stage1_iterations = 20;
+  o.stage2_iterations = 300;
+  o.log_every = 1;
+  const ClassData data = GatherClass(train, 0);
+  const ClassData held = GatherClass(val, 0);
+  o.patience = 0;
+  auto full = MakeHead(o, 64, 5);
+  const HeadFitResult all = FitHead(o, "car", data, &held, full.get(), {});
+  o.patience = 5;
+  auto early = MakeHead(o, 64, 5);
+  std::vector<IterationRecord> rows;
+  const HeadFitResult stopped =
+      FitHead(o, "car", data, &held, early.get(),
+              [&](const IterationRecord& r) { rows.push_back(r); });
+  EXPECT_EQ(stopped.stop_reason, "early stop (patience)");
+  EXPECT_LT(stopped.gradient_evaluations, all.gradient_evaluations);
+  // The last five validations of stage 2 are no better than the best.
+  rows.pop_back();  // the selected row
+  ASSERT_GE(rows.size(), 6u);
+  double best = 1e9;
+  for (size_t i = 0; i + 5 < rows.size(); ++i)
+    best = std::min(best, rows[i].val_mederr_deg);
+  for (size_t i = rows.size() - 5; i < rows.size(); ++i)
+    EXPECT_GE(rows[i].val_mederr_deg, best);
+  EXPECT_LE(stopped.val_mederr_deg, best);
+}
+
+// Weight decay is one objective term for every solver: a strong one gives
+// much smaller weight matrices than none, for Ceres L-BFGS, LM and Adam
+// alike. (Strong, because Adam's per-coordinate step normalisation blunts a
+// weak L2 term; at 0.05 Adam's norms moved within their run-to-run noise.)
+TEST(RegularisationTest, WeightDecayShrinksTheWeightsOfEverySolver) {
+  const features::FeatureCache train = Cache(100, 2);
+  for (Solver solver : {Solver::kCeresLbfgs, Solver::kCeresLm, Solver::kAdam}) {
+    FitOptions o = SmallHead(solver, RotationParam::kAxisAngle);
+    o.hidden = {32};
+    o.stage1_iterations = 30;
+    o.stage2_iterations = 60;
+    o.stage1_epochs = 5;
+    o.stage2_epochs = 10;
+    o.lm_lbfgs_iterations = 30;
+    // Adam moves a weight by at most about the learning rate per step:
+    // enough steps for the decay to act.
+    o.stage2_epochs = 30;
+    o.learning_rate = 1e-2;
+    o.schedule = "constant";
+    o.holdout_fraction = 0;
+    auto weight_norm = [&](double lambda) {
+      FitOptions with = o;
+      with.weight_decay = lambda;
+      auto head = MakeHead(with, 64, 3);
+      FitHead(with, "car", GatherClass(train, 0), nullptr, head.get(), {});
+      double squares = 0;
+      for (const auto* p : head->parameters()) {
+        if (!cost_functions::IsPenalised(*p)) continue;
+        for (int64_t k = 0; k < p->value.size(); ++k)
+          squares += double(p->value.data()[k]) * p->value.data()[k];
+      }
+      return std::sqrt(squares);
+    };
+    const double free = weight_norm(0.0), decayed = weight_norm(1.0);
+    EXPECT_LT(decayed, 0.5 * free) << SolverName(solver);
   }
 }
 
