@@ -1,8 +1,8 @@
 #!/usr/bin/python3
-"""Writes the committed fixtures of tests/eval/ from an independent SciPy computation.
+"""Writes the fixtures of tests/eval/ (tests/fixtures/eval/) from an independent SciPy computation.
 
 Run with /usr/bin/python3 (numpy + scipy):
-    /usr/bin/python3 tools/make_eval_fixtures.py [--out tests/data/eval] [--seed 6]
+    /usr/bin/python3 tools/make_eval_fixtures.py [--out tests/fixtures/eval] [--seed 6]
 
 Outputs (in --out):
   gt.csv             ground truth, viewpoint form: sample_id,class,azimuth,elevation,theta (deg)
@@ -75,7 +75,7 @@ def metrics(errors_by_class):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=os.path.join(
-        os.path.dirname(os.path.abspath(__file__)), "..", "tests", "data", "eval"))
+        os.path.dirname(os.path.abspath(__file__)), "..", "tests", "fixtures", "eval"))
     parser.add_argument("--seed", type=int, default=6)
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""PyTorch reference fixtures for the network library (tests/data/network/).
+"""PyTorch reference fixtures for the network library (tests/fixtures/network/).
 
 Run from the repository root with the system Python (torch 1.13, h5py, onnx):
     /usr/bin/python3 tools/make_network_fixtures.py
@@ -47,7 +47,7 @@ import torch
 import torch.nn as nn
 
 OUT_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..",
-                       "tests", "data", "network")
+                       "tests", "fixtures", "network")
 
 LRN = dict(size=5, alpha=0.5, beta=0.75, k=2.0)
 

@@ -5,7 +5,7 @@ The C++ tests (tests/so3/scipy_fixture_test.cc) compare src/so3 against these
 files, so that the conversions are checked against an independent
 implementation without running Python at test time.
 
-Usage: /usr/bin/python3 tools/make_so3_fixtures.py [--out tests/data/so3]
+Usage: /usr/bin/python3 tools/make_so3_fixtures.py [--out tests/fixtures/so3]
 
 Files (CSV, one header row, every number printed with %.17g so that doubles
 round-trip exactly; angles in radians; quaternions as w, x, y, z with w >= 0,
@@ -238,7 +238,7 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     here = os.path.dirname(os.path.abspath(__file__))
     parser.add_argument("--out", default=os.path.join(here, "..", "tests",
-                                                      "data", "so3"))
+                                                      "fixtures", "so3"))
     parser.add_argument("--seed", type=int, default=20170602)
     args = parser.parse_args()
     os.makedirs(args.out, exist_ok=True)

@@ -1,5 +1,5 @@
 // Agreement with the independent SciPy computation of
-// tools/make_eval_fixtures.py (committed fixtures in tests/data/eval/): the
+// tools/make_eval_fixtures.py (committed fixtures in tests/fixtures/eval/): the
 // C++ reader, rotation convention, geodesic error, median and accuracy must
 // reproduce its per-sample errors and per-category numbers to 1e-6 degrees.
 #include <gtest/gtest.h>
@@ -19,7 +19,7 @@ namespace posereg::eval {
 namespace {
 
 const std::string kFixtureDir =
-    std::string(POSEREG_SOURCE_DIR) + "/tests/data/eval/";
+    std::string(POSEREG_SOURCE_DIR) + "/tests/fixtures/eval/";
 
 struct ExpectedError {
   double angles;

@@ -29,7 +29,7 @@ using ::testing::HasSubstr;
 using util::HdfFile;
 
 std::string FixturePath(const std::string& name) {
-  return std::string(POSEREG_SOURCE_DIR) + "/tests/data/network/" + name;
+  return std::string(POSEREG_SOURCE_DIR) + "/tests/fixtures/network/" + name;
 }
 
 std::unique_ptr<Network> FixtureNet(const std::string& json) {

@@ -34,7 +34,7 @@ constexpr double kRelativeTolerance = 1e-4;
 constexpr double kAbsoluteTolerance = 1e-6;
 
 std::string FixturePath(const std::string& name) {
-  return std::string(POSEREG_SOURCE_DIR) + "/tests/data/network/" + name;
+  return std::string(POSEREG_SOURCE_DIR) + "/tests/fixtures/network/" + name;
 }
 
 template <typename T>

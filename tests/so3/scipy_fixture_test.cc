@@ -1,5 +1,5 @@
 // Agreement of src/so3 with an independent implementation, SciPy's
-// scipy.spatial.transform.Rotation, through the fixtures in tests/data/so3
+// scipy.spatial.transform.Rotation, through the fixtures in tests/fixtures/so3
 // written by tools/make_so3_fixtures.py (no Python at test time). The
 // fixtures include angles near 0 and near pi, and elevations at +-90 degrees.
 #include <gtest/gtest.h>

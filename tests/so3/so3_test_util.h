@@ -73,7 +73,7 @@ inline double QuaternionMismatch(const Vec4d& a, const Vec4d& b) {
 }
 
 inline std::string So3FixturePath(const std::string& name) {
-  return std::string(POSEREG_SOURCE_DIR) + "/tests/data/so3/" + name;
+  return std::string(POSEREG_SOURCE_DIR) + "/tests/fixtures/so3/" + name;
 }
 
 // A CSV fixture: header names and numeric rows (NaN allowed as "nan").
@@ -90,7 +90,7 @@ struct CsvTable {
   }
 };
 
-// Reads tests/data/so3/<name>; fails the test (and returns no rows) on a
+// Reads tests/fixtures/so3/<name>; fails the test (and returns no rows) on a
 // missing file or a malformed line.
 inline CsvTable ReadSo3Fixture(const std::string& name) {
   CsvTable table;
