@@ -5,12 +5,14 @@
 // and the vector<PoseGroundTruth> of the test samples, and then shares
 // everything after that: eval::EvaluatePredictions, the tables and the chart
 // (EvaluateRuns and WriteAndPrint below).
-//   --predictions=P1.csv[,P2.csv...] --ground_truth=GT.csv   (this file)
-// Extension point for the head mode (`--heads=HEADS.h5 --cache=TEST.h5`):
-// add its flags here, build the predictions by running the heads on the
-// cached features and the ground truth from the cache's rotations and sample
-// ids, append one Run per head file, and call the same EvaluateRuns /
-// WriteAndPrint. EvalOptions::Check must then accept exactly one mode.
+//   --predictions=P1.csv[,P2.csv...] --ground_truth=GT.csv   (RunEval)
+//   --heads=H1.h5[,H2.h5...] --cache=TEST.h5 [--tta=flip]    (RunEvalHeads)
+// The head mode makes one Run per head file: each cached sample predicted
+// by its class's head, the ground truth from the cache's rotations and
+// sample ids (src/train/cache_predictions.h); with --tta=flip each sample's
+// prediction is fused with its mirror image's (src/train/flip_tta.h) and
+// only the un-flipped samples are evaluated. --heads selects the head mode
+// and refuses --predictions and --ground_truth.
 #include <gflags/gflags.h>
 
 #include <iostream>
@@ -278,8 +280,7 @@ POSEREG_COMMAND(
     "posereg eval --predictions=PRED.csv[,PRED2.csv...] --ground_truth=GT.csv "
     "[--names=a,b] --out=DIR\n"
     "posereg eval --heads=HEADS.h5[,HEADS2.h5...] --cache=TEST.h5 "
-    "[--names=a,b] "
-    "--out=DIR\n\n"
+    "[--tta=flip] [--names=a,b] --out=DIR\n\n"
     "CSV columns: sample_id,class then azimuth,elevation,theta (degrees) or\n"
     "r11,...,r33 (row-major R = Rz(theta) Rx(elevation - pi/2) Rz(-azimuth));\n"
     "the form is read from the header. Every ground-truth sample needs "

@@ -21,7 +21,7 @@ DECLARE_bool(quiet);
 DEFINE_string(pretrain_arch, "",
               "Architecture JSON; its last inner_product layer is resized to "
               "the number of classes (default: data/arch/vggm_small.json of "
-              "the source tree)");
+              "the current directory, else of the source tree)");
 DEFINE_string(pretrain_target, "instance_view",
               "Classification target: instance (CAD instance across all "
               "categories, 12 x cad_per_class classes), instance_view (CAD "
@@ -261,7 +261,8 @@ POSEREG_COMMAND(
     "Train the feature network from scratch as a classifier of rendered CAD "
     "instances",
     "posereg pretrain --out=MODEL.h5 [--arch=data/arch/vggm_small.json]\n"
-    "                 [--target=instance|category] [--epochs=10]\n"
+    "                 [--target=instance_view|instance|category] "
+    "[--epochs=10]\n"
     "                 [--images_per_epoch=12800] [--batch_size=64]\n"
     "                 [--learning_rate=0.001] [--schedule=step:4:0.3]\n\n"
     "Renders fresh images every epoch (procedural CAD, random viewpoints,\n"

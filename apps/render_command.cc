@@ -35,9 +35,11 @@ DEFINE_uint64(render_seed, 1, "Seed of poses, appearance and backgrounds");
 DEFINE_uint64(render_cad_seed, 1, "Seed of the procedural CAD models");
 DEFINE_int32(render_cad_per_class, 10,
              "CAD instances per class (CAD/<cls>/NN.off)");
-DEFINE_string(render_split, "train",
-              "Split name: ids are <split>_NNNNNN and go to "
-              "Image_sets/<cls>_<source>_<split>.txt");
+DEFINE_string(
+    render_split, "train",
+    "Split name: ids are <split>_<source>_<cls>_NNNNNN (with "
+    "--pose_list: <split>_<source>_<cls>_<voc_image_id>_"
+    "<object_index>) and go to Image_sets/<cls>_<source>_<split>.txt");
 DEFINE_string(render_source, "imagenet",
               "Folder suffix: Annotations/<cls>_<source>/ (imagenet matches "
               "the per-class ImageNet split files)");
@@ -275,8 +277,9 @@ POSEREG_COMMAND(
     "               [--seed=S] [--split=train|val] [--truncation=P] "
     "[--occlusion=P]\n"
     "posereg render --contact_sheet=FILE.png [--dataset=DIR]\n\n"
-    "Writes Annotations/<cls>_<source>/<split>_NNNNNN.mat, Images/, Masks/,\n"
-    "Image_sets/<cls>_<source>_<split>.txt and CAD/ (see docs/render.md).\n"
+    "Writes Annotations/<cls>_<source>/<split>_<source>_<cls>_NNNNNN.mat,\n"
+    "Images/, Masks/, Image_sets/<cls>_<source>_<split>.txt and CAD/ (see\n"
+    "docs/render.md).\n"
     "Flags below are listed as --render_<name>; --<name> is accepted too.",
     RunRender);
 

@@ -13,12 +13,22 @@
 namespace posereg::data {
 namespace {
 
+constexpr char kNoTrainingPose[] = "no training pose";
+
 std::string FormatNumber(double value, int digits) {
   if (std::isnan(value)) return "n/a";
   if (std::isinf(value)) return "inf";
   char buffer[64];
   std::snprintf(buffer, sizeof(buffer), "%.*f", digits, value);
   return buffer;
+}
+
+// A Table 4 Cost1 cell. ComputePoseCoverage stores +inf when a category has
+// test poses but no training pose: there is no nearest training pose, so
+// the table says so instead of printing a distance (the mean over
+// categories, inf as soon as one category has none, likewise).
+std::string FormatCost1(double cost1) {
+  return std::isinf(cost1) ? kNoTrainingPose : FormatNumber(cost1, 4);
 }
 
 nlohmann::json JsonNumber(double value) {
@@ -180,6 +190,11 @@ bool ComputeDatasetStats(const Dataset& dataset, const StatsOptions& options,
                      &report->train_skipped)) {
       return false;
     }
+    if (train_samples.empty()) {
+      report->notes.push_back("training split '" + train_split +
+                              "' has no objects after the training rules: "
+                              "Table 4 has no training pose to compare with");
+    }
     std::array<std::vector<Eigen::Matrix3d>, 12> train_rotations;
     for (const ObjectSample& s : train_samples) {
       train_rotations[s.class_id].push_back(s.rotation);
@@ -258,6 +273,7 @@ std::string FormatStatsMarkdown(const StatsReport& report) {
       out << " train " << split << " | Cost1 | Cost2 |";
     }
     out << "\n|---|---:|";
+    bool any_without_training_pose = false;
     for (size_t i = 0; i < report.train_splits.size(); ++i) {
       out << "---:|---:|---:|";
     }
@@ -267,18 +283,25 @@ std::string FormatStatsMarkdown(const StatsReport& report) {
           << " |";
       for (size_t t = 0; t < report.train_splits.size(); ++t) {
         const PoseCoverage& p = report.coverage[t][c];
-        out << " " << p.num_train << " | " << FormatNumber(p.cost1, 4) << " | "
+        out << " " << p.num_train << " | " << FormatCost1(p.cost1) << " | "
             << FormatNumber(p.cost2, 4) << " |";
+        any_without_training_pose |= std::isinf(p.cost1);
       }
       out << "\n";
     }
     out << "| **mean** | " << report.mean_coverage[0].num_test << " |";
     for (size_t t = 0; t < report.train_splits.size(); ++t) {
       const PoseCoverage& p = report.mean_coverage[t];
-      out << " " << p.num_train << " | " << FormatNumber(p.cost1, 4) << " | "
+      out << " " << p.num_train << " | " << FormatCost1(p.cost1) << " | "
           << FormatNumber(p.cost2, 4) << " |";
     }
     out << "\n\n";
+    if (any_without_training_pose) {
+      out << "Cost1 \"" << kNoTrainingPose
+          << "\": the training split has no pose of the category, so no "
+             "test pose has a nearest one (and the mean over categories is "
+             "undefined); Cost2 is 1 there.\n\n";
+    }
   }
   for (const auto& note : report.notes) out << "Note: " << note << "\n";
   if (!report.test_skipped.empty()) {

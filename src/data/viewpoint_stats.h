@@ -38,7 +38,8 @@ struct PoseCoverage {
   int num_test = 0;
   double epsilon = 0.1;
   // NaN when there are no test samples; with test but no training
-  // samples: cost1 = +inf, cost2 = 1, density = 0.
+  // samples: cost1 = +inf, cost2 = 1, density = 0 (the Markdown table
+  // says "no training pose" for that Cost1, the JSON has null).
   double cost1 = std::numeric_limits<double>::quiet_NaN();  // radians
   double cost2 = std::numeric_limits<double>::quiet_NaN();  // fraction
   double density = std::numeric_limits<double>::quiet_NaN();
