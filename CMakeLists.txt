@@ -30,9 +30,16 @@ find_package(OpenMP REQUIRED COMPONENTS CXX)
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(MATIO REQUIRED IMPORTED_TARGET matio)
 
-# Every folder is one library; the link lines below are the dependency rules of
-# DESIGN.md (see docs/ARCHITECTURE.md for the two places where they were amended).
+# One library per source folder. The link lines below are the layers of
+# docs/ARCHITECTURE.md (DESIGN.md's table, with the two amendments described
+# there): a folder may use the folders it links, directly or through them, and
+# nothing else. Two checks hold the code to these lines (see posereg_library):
+# link_check_<library> links each library whole with its own link line only,
+# so a call into a folder it does not link is an undefined symbol at build
+# time; the test `layering` checks every #include "<folder>/..." of a folder
+# against the same lines (header-only use, which no linker sees).
 # Sources are globbed so that adding a file never needs an edit here.
+option(POSEREG_LINK_CHECK "Build link_check_<library> for every library" ON)
 function(posereg_library name)
   cmake_parse_arguments(ARG "" "" "DIRS;DEPS" ${ARGN})
   set(sources "")
@@ -44,26 +51,52 @@ function(posereg_library name)
     add_library(${name} STATIC ${sources})
     target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR})
     target_link_libraries(${name} PUBLIC ${ARG_DEPS})
+    if(POSEREG_LINK_CHECK)
+      # Every object of the archive must resolve against DEPS alone (without
+      # --whole-archive the linker would drop the objects main() never uses).
+      add_executable(link_check_${name} ${PROJECT_SOURCE_DIR}/cmake/link_check_main.cc)
+      target_link_libraries(link_check_${name} PRIVATE
+        "$<LINK_LIBRARY:WHOLE_ARCHIVE,${name}>")
+    endif()
   else()
     add_library(${name} INTERFACE)
     target_include_directories(${name} INTERFACE ${PROJECT_SOURCE_DIR})
     target_link_libraries(${name} INTERFACE ${ARG_DEPS})
   endif()
+  # For the layering test: the folders of this library and of the posereg
+  # libraries it links (their own lists are complete, as they come first).
+  set(allowed ${ARG_DIRS})
+  foreach(dep ${ARG_DEPS})
+    get_property(dep_dirs GLOBAL PROPERTY POSEREG_ALLOWED_DIRS_${dep})
+    list(APPEND allowed ${dep_dirs})
+  endforeach()
+  list(REMOVE_DUPLICATES allowed)
+  set_property(GLOBAL PROPERTY POSEREG_ALLOWED_DIRS_${name} ${allowed})
+  string(REPLACE ";" "," allowed_text "${allowed}")
+  foreach(dir ${ARG_DIRS})
+    set_property(GLOBAL APPEND PROPERTY POSEREG_LAYERS "${dir}=${allowed_text}")
+  endforeach()
 endfunction()
 
 posereg_library(posereg_so3 DIRS src/so3 DEPS Eigen3::Eigen)
 posereg_library(posereg_util DIRS src/util
   DEPS Eigen3::Eigen glog::glog hdf5::hdf5 OpenMP::OpenMP_CXX nlohmann_json::nlohmann_json)
-posereg_library(posereg_data DIRS src/data src/render src/augment src/eval
-  DEPS posereg_so3 posereg_util ${OpenCV_LIBS} PkgConfig::MATIO)
+posereg_library(posereg_data DIRS src/data
+  DEPS posereg_so3 posereg_util PkgConfig::MATIO)
+posereg_library(posereg_render DIRS src/render
+  DEPS posereg_data ${OpenCV_LIBS} PkgConfig::MATIO)
+posereg_library(posereg_augment DIRS src/augment
+  DEPS posereg_data ${OpenCV_LIBS})
+posereg_library(posereg_eval DIRS src/eval
+  DEPS posereg_data ${OpenCV_LIBS})
 posereg_library(posereg_network DIRS network
   DEPS posereg_util Eigen3::Eigen ${OpenCV_LIBS})
 posereg_library(posereg_ceres DIRS cost_functions
   DEPS posereg_so3 posereg_network Ceres::ceres)
 posereg_library(posereg_features DIRS src/features
-  DEPS posereg_data posereg_network)
+  DEPS posereg_augment posereg_network)
 posereg_library(posereg_train DIRS src/train
-  DEPS posereg_features posereg_ceres)
+  DEPS posereg_features posereg_ceres posereg_render posereg_eval)
 
 file(GLOB app_sources CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/apps/*.cc)
 add_executable(posereg ${app_sources})
@@ -76,37 +109,44 @@ if(POSEREG_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
   include(GoogleTest)
-  # One test binary per folder of tests/ (tests/<folder>/*_test.cc).
+  # One test binary per folder of tests/ (tests/<folder>/*_test.cc); the
+  # files they read are in tests/fixtures/, which has no tests.
+  # Each group links only the library it tests (and what its tests build
+  # their inputs with), so that a broken file elsewhere does not stop it
+  # from building. tests/apps runs the posereg binary and so waits for it;
+  # only the groups in cli_test_groups see POSEREG_BIN, so a test elsewhere
+  # that runs the binary does not compile. tests/train is one while
+  # finetuner_test.cc makes its fixture with `posereg render/cache/fit` (to
+  # move to tests/apps).
+  set(test_libs_so3 posereg_so3 Ceres::ceres)  # Ceres for the Jet tests
+  set(test_libs_util posereg_util)
+  set(test_libs_data posereg_data)
+  set(test_libs_render posereg_render)
+  set(test_libs_augment posereg_augment posereg_render)  # renders test images
+  set(test_libs_eval posereg_eval)
+  set(test_libs_network posereg_network)
+  set(test_libs_cost_functions posereg_ceres)
+  set(test_libs_features posereg_features posereg_render)  # renders datasets
+  set(test_libs_train posereg_train)
+  set(test_libs_apps posereg_train)
+  set(cli_test_groups apps train)
   file(GLOB test_dirs LIST_DIRECTORIES true ${PROJECT_SOURCE_DIR}/tests/*)
   foreach(test_dir ${test_dirs})
     if(IS_DIRECTORY ${test_dir})
       get_filename_component(group ${test_dir} NAME)
       file(GLOB test_sources CONFIGURE_DEPENDS ${test_dir}/*_test.cc)
       if(test_sources)
-        # Link a group only with the library it tests, so that a broken file
-        # elsewhere does not stop it from building.
-        set(test_lib posereg_train)
-        if(group STREQUAL "so3")
-          set(test_lib posereg_so3 Ceres::ceres)  # Ceres for Jet pass-through tests
-        elseif(group STREQUAL "util")
-          set(test_lib posereg_util)
-        elseif(group STREQUAL "network")
-          set(test_lib posereg_network)
-        elseif(group STREQUAL "cost_functions")
-          set(test_lib posereg_ceres)
-        elseif(group MATCHES "^(data|render|augment|eval)$")
-          set(test_lib posereg_data)
-        elseif(group STREQUAL "features")
-          set(test_lib posereg_features)
+        if(NOT DEFINED test_libs_${group})
+          message(FATAL_ERROR "tests/${group}: no test_libs_${group} in CMakeLists.txt")
         endif()
         add_executable(test_${group} ${test_sources})
-        target_link_libraries(test_${group} PRIVATE ${test_lib} gflags GTest::gtest GTest::gtest_main GTest::gmock)
+        target_link_libraries(test_${group} PRIVATE ${test_libs_${group}} gflags GTest::gtest GTest::gtest_main GTest::gmock)
         target_compile_definitions(test_${group} PRIVATE
           POSEREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
-          POSEREG_BINARY_DIR="${PROJECT_BINARY_DIR}"
-          POSEREG_BIN="$<TARGET_FILE:posereg>")
-        if(NOT group MATCHES "^(so3|util|network|cost_functions|features|augment)$")
-          add_dependencies(test_${group} posereg)  # these groups also run the CLI
+          POSEREG_BINARY_DIR="${PROJECT_BINARY_DIR}")
+        if(group IN_LIST cli_test_groups)
+          target_compile_definitions(test_${group} PRIVATE POSEREG_BIN="$<TARGET_FILE:posereg>")
+          add_dependencies(test_${group} posereg)
         endif()
         gtest_discover_tests(test_${group}
           WORKING_DIRECTORY ${PROJECT_SOURCE_DIR}
@@ -115,6 +155,13 @@ if(POSEREG_BUILD_TESTS)
       endif()
     endif()
   endforeach()
+
+  get_property(layers GLOBAL PROPERTY POSEREG_LAYERS)
+  string(REPLACE ";" "\n" layers_text "${layers}")
+  file(GENERATE OUTPUT ${PROJECT_BINARY_DIR}/layers.txt CONTENT "${layers_text}\n")
+  add_test(NAME layering COMMAND ${CMAKE_COMMAND}
+    -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -DLAYERS=${PROJECT_BINARY_DIR}/layers.txt
+    -P ${PROJECT_SOURCE_DIR}/cmake/CheckLayering.cmake)
 endif()
 
 if(POSEREG_BUILD_BENCH)

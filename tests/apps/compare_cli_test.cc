@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
@@ -58,6 +59,7 @@ class CompareCliTest : public ::testing::Test {
            "--lm_rounds=1 "
            "--lm_lbfgs_iterations=30 --lbfgs_segment=30\"";
   }
+  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
   static std::string dir_;
 };
 std::string CompareCliTest::dir_;

@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
@@ -47,6 +48,7 @@ class FitEvalCliTest : public ::testing::Test {
     features::WriteFeatureCache(dir_ + "/test.h5",
                                 features::MakeSyntheticCache(o));
   }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
   std::string dir_;
 };
 

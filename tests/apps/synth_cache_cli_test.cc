@@ -8,6 +8,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <string>
 
 #include "src/features/feature_cache.h"
@@ -54,6 +55,7 @@ class SynthCacheCliTest : public ::testing::Test {
            "--mirror_pairs "
            "--embedding_seed=11 --sample_seed=12";
   }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
   std::string dir_;
 };
 

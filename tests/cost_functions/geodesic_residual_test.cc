@@ -201,7 +201,10 @@ TEST(GeodesicResidualTest, GradientCheckerRejectsACorruptedJacobian) {
 // Central differences of a 3-residual, n-parameter cost at x.
 Eigen::MatrixXd NumericJacobian(const ceres::CostFunction& cost,
                                 const double* x, int n, double h = 1e-6) {
-  Eigen::MatrixXd jacobian(3, n);
+  // Three rows at compile time: with a dynamic column, GCC 12 cannot see
+  // that Eigen's 4-wide packet path is never taken for a 3-vector and warns
+  // -Warray-bounds about reading past rp and rm.
+  Eigen::Matrix<double, 3, Eigen::Dynamic> jacobian(3, n);
   std::vector<double> xp(x, x + n), xm(x, x + n);
   Vec3d rp, rm;
   for (int i = 0; i < n; ++i) {

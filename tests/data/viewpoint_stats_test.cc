@@ -1,5 +1,6 @@
-// Cost1 / Cost2 / density against hand-computed values, Table 3 counts, the
-// Markdown and JSON output, and `posereg stats` on the command line.
+// Cost1 / Cost2 / density against hand-computed values, Table 3 counts, and
+// the Markdown and JSON output (`posereg stats` on the command line:
+// tests/apps/stats_cli_test.cc).
 #include "src/data/viewpoint_stats.h"
 
 #include <gmock/gmock.h>
@@ -14,11 +15,13 @@
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
 #include "tests/data/mat_test_util.h"
+#include "tests/data/stats_test_dataset.h"
 
 namespace posereg::data {
 namespace {
 
 using ::testing::HasSubstr;
+using ::testing::Not;
 using namespace ::posereg::data::testing;  // NOLINT
 
 constexpr double kDeg = so3::kPi / 180;
@@ -86,54 +89,6 @@ TEST(PoseCoverageTest, AgreesWithBruteForceGeodesicDistance) {
   EXPECT_DOUBLE_EQ(c.cost2, static_cast<double>(uncovered) / test.size());
 }
 
-Object CarAt(const std::string& cls, double azimuth, double elevation = 0) {
-  Object o;
-  o.class_name = cls;
-  o.bbox = {1, 1, 50, 50};
-  Viewpoint v;
-  v.azimuth = azimuth;
-  v.elevation = elevation;
-  v.distance = 5;
-  v.has_fine = true;
-  o.viewpoint = v;
-  return o;
-}
-
-// car: train azimuths {0, 90}, test {10, 50, 200, 91} (elevation 0, theta
-//      0, so distances are azimuth differences): nearest 10, 40, 110, 1 deg.
-// bus: train elevation 0, test elevation 20: nearest 20 deg.
-std::string MakeStatsDataset() {
-  const std::string root = FreshDir("stats");
-  Pascal3dLayout layout{root};
-  std::string error;
-  auto write = [&](const std::string& cls, const std::string& id,
-                   const Object& object) {
-    std::filesystem::create_directories(layout.AnnotationDir(cls, "pascal"));
-    Record record;
-    record.filename = id + ".jpg";
-    record.width = 64;
-    record.height = 64;
-    record.objects = {object};
-    EXPECT_TRUE(WriteRecordMat(layout.AnnotationPath(cls, "pascal", id), record,
-                               &error))
-        << error;
-  };
-  write("car", "t1", CarAt("car", 0));
-  write("car", "t2", CarAt("car", 90));
-  write("car", "v1", CarAt("car", 10));
-  write("car", "v2", CarAt("car", 50));
-  write("car", "v3", CarAt("car", 200));
-  write("car", "v4", CarAt("car", 91));
-  Object occluded = CarAt("car", 12);
-  occluded.occluded = true;  // V&K drops it from the test set
-  write("car", "v5", occluded);
-  write("bus", "t3", CarAt("bus", 30, 0));
-  write("bus", "v6", CarAt("bus", 30, 20));
-  WriteText(root + "/Image_sets/pascal_train.txt", "t1\nt2\nt3\n");
-  WriteText(root + "/Image_sets/pascal_val.txt", "v1\nv2\nv3\nv4\nv5\nv6\n");
-  return root;
-}
-
 TEST(DatasetStatsTest, ReproducesHandComputedCosts) {
   const std::string root = MakeStatsDataset();
   Dataset dataset;
@@ -192,68 +147,44 @@ TEST(DatasetStatsTest, ReproducesHandComputedCosts) {
   std::filesystem::remove_all(root);
 }
 
-// ------------------------------------------------------------------- CLI
-
-struct RunResult {
-  int exit_code;
-  std::string out;
-  std::string err;
-};
-
-RunResult RunPosereg(const std::string& args) {
-  const std::string dir = FreshDir("cli_out");
-  const std::string command = std::string(POSEREG_BIN) + " " + args + " >" +
-                              dir + "/out 2>" + dir + "/err";
-  const int status = std::system(command.c_str());
-  RunResult result{WIFEXITED(status) ? WEXITSTATUS(status) : -1,
-                   ReadBytes(dir + "/out"), ReadBytes(dir + "/err")};
-  std::filesystem::remove_all(dir);
-  return result;
-}
-
-TEST(StatsCommandTest, HelpListsTheFlags) {
-  const RunResult r = RunPosereg("stats --help");
-  EXPECT_EQ(r.exit_code, 0);
-  for (const char* flag :
-       {"--dataset", "--train_split", "--test_split", "--epsilon", "--out_json",
-        "--count_splits", "--train_filter", "--test_filter"}) {
-    EXPECT_THAT(r.out, HasSubstr(flag)) << flag;
-  }
-}
-
-TEST(StatsCommandTest, BadDatasetDirIsOneLineError) {
-  const RunResult r = RunPosereg("stats --dataset=/nonexistent/posereg_data");
-  EXPECT_NE(r.exit_code, 0);
-  EXPECT_EQ(r.err,
-            "posereg: dataset directory '/nonexistent/posereg_data' does not "
-            "exist\n");
-  EXPECT_EQ(r.out, "");
-  const RunResult missing = RunPosereg("stats");
-  EXPECT_NE(missing.exit_code, 0);
-  EXPECT_THAT(missing.err, HasSubstr("--dataset is required"));
-  const RunResult bad_filter =
-      RunPosereg("stats --dataset=/tmp --train_filter=nope");
-  EXPECT_NE(bad_filter.exit_code, 0);
-  EXPECT_THAT(bad_filter.err, HasSubstr("--train_filter='nope'"));
-}
-
-TEST(StatsCommandTest, PrintsTablesAndWritesJson) {
+// A training split with no object left after the training rules (v5 is the
+// occluded car): every category with test poses has no nearest training
+// pose, which the table says instead of printing a distance of inf.
+TEST(DatasetStatsTest, EmptyTrainingSplitSaysItHasNoPose) {
   const std::string root = MakeStatsDataset();
-  const std::string json_path = root + "/stats.json";
-  const RunResult r =
-      RunPosereg("stats --dataset=" + root +
-                 " --train_split=pascal_train --out_json=" + json_path);
-  ASSERT_EQ(r.exit_code, 0) << r.err;
-  EXPECT_THAT(r.out, HasSubstr("Table 3"));
-  EXPECT_THAT(r.out, HasSubstr("| car | 4 | 2 | 0.7025 | 0.7500 |"));
-  const nlohmann::json json = nlohmann::json::parse(ReadBytes(json_path));
-  EXPECT_NEAR(json["table4"][0]["categories"]["car"]["cost1"].get<double>(),
-              (10 + 40 + 110 + 1) / 4.0 * kDeg, 1e-9);
+  WriteText(root + "/Image_sets/pascal_occluded.txt", "v5\n");
+  Dataset dataset;
+  std::string error;
+  ASSERT_TRUE(LoadDataset(root, {}, &dataset, &error)) << error;
+  StatsOptions options;
+  options.train_splits = {"pascal_occluded"};
+  StatsReport report;
+  ASSERT_TRUE(ComputeDatasetStats(dataset, options, &report, &error)) << error;
+  const int car = Pascal3dClassId("car");
+  EXPECT_EQ(report.coverage[0][car].num_train, 0);
+  EXPECT_TRUE(std::isinf(report.coverage[0][car].cost1));
+  EXPECT_EQ(report.coverage[0][car].cost2, 1);
 
-  const RunResult unknown =
-      RunPosereg("stats --dataset=" + root + " --train_split=rendered_train");
-  EXPECT_NE(unknown.exit_code, 0);
-  EXPECT_THAT(unknown.err, HasSubstr("unknown split 'rendered_train'"));
+  const std::string markdown = FormatStatsMarkdown(report);
+  EXPECT_THAT(markdown,
+              HasSubstr("| car | 4 | 0 | no training pose | 1.0000 |"));
+  EXPECT_THAT(markdown, HasSubstr("| **mean** | 5 | 0 | no training pose |"));
+  EXPECT_THAT(markdown, HasSubstr("Cost1 \"no training pose\": the training "
+                                  "split has no pose of the category"));
+  EXPECT_THAT(markdown, HasSubstr("Note: training split 'pascal_occluded' has "
+                                  "no objects after the training rules"));
+  EXPECT_THAT(markdown, Not(HasSubstr("| inf |")));
+  const nlohmann::json json = nlohmann::json::parse(FormatStatsJson(report));
+  EXPECT_TRUE(json["table4"][0]["categories"]["car"]["cost1"].is_null());
+  EXPECT_TRUE(json["table4"][0]["mean"]["cost1"].is_null());
+
+  // A category with training poses keeps its number; the note is only for
+  // the categories without.
+  options.train_splits = {"pascal_train"};
+  ASSERT_TRUE(ComputeDatasetStats(dataset, options, &report, &error)) << error;
+  const std::string covered = FormatStatsMarkdown(report);
+  EXPECT_THAT(covered, Not(HasSubstr("| no training pose |")));
+  EXPECT_THAT(covered, Not(HasSubstr("Cost1 \"no training pose\"")));
   std::filesystem::remove_all(root);
 }
 

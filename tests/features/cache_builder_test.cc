@@ -157,8 +157,9 @@ std::vector<unsigned char> RawBytes(const std::string& path,
   hid_t space = H5Dget_space(d);
   const hssize_t n = H5Sget_simple_extent_npoints(space);
   std::vector<unsigned char> bytes(static_cast<size_t>(n) * H5Tget_size(type));
-  if (n > 0)
+  if (n > 0) {
     EXPECT_GE(H5Dread(d, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, bytes.data()), 0);
+  }
   H5Sclose(space);
   H5Tclose(type);
   H5Dclose(d);

@@ -1,7 +1,8 @@
 // posereg pretrain: a tiny run learns, an interrupted and resumed run ends
 // with the same weights as an uninterrupted one, bad settings give one clear
 // error, and the shipped default feature network loads and classifies
-// held-out renders.
+// held-out renders (`posereg pretrain` itself:
+// tests/apps/pretrain_cli_test.cc).
 #include "src/train/pretrainer.h"
 
 #include <gtest/gtest.h>
@@ -10,6 +11,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <set>
 #include <string>
@@ -17,39 +19,10 @@
 #include "network/model_file.h"
 #include "src/util/atomic_file.h"
 #include "src/util/progress.h"
-#include "tests/cli_test_util.h"
+#include "tests/train/pretrain_test_architecture.h"
 
 namespace posereg::train {
 namespace {
-
-// A small network of the same kind (conv, ReLU, LRN, max pool, inner
-// product, dropout) on 32 x 32 crops, so a run takes a few seconds.
-constexpr char kTinyArchitecture[] = R"({
-  "name": "tiny",
-  "input": [3, 32, 32],
-  "seed": 0,
-  "layers": [
-    {"name": "conv1", "type": "convolution", "num_output": 16, "kernel": 5, "stride": 2, "pad": 2,
-     "weight_init": {"type": "kaiming_normal"}, "bias_init": {"type": "constant", "value": 0.0}},
-    {"name": "relu1", "type": "relu"},
-    {"name": "norm1", "type": "lrn", "local_size": 5, "alpha": 0.0005, "beta": 0.75, "k": 2},
-    {"name": "pool1", "type": "max_pool", "kernel": 3, "stride": 2, "pad": 0, "round": "ceil"},
-    {"name": "conv2", "type": "convolution", "num_output": 32, "kernel": 3, "stride": 1, "pad": 1,
-     "weight_init": {"type": "kaiming_normal"}, "bias_init": {"type": "constant", "value": 0.0}},
-    {"name": "relu2", "type": "relu"},
-    {"name": "pool5", "type": "max_pool", "kernel": 3, "stride": 2, "pad": 0, "round": "ceil"},
-    {"name": "fc6", "type": "inner_product", "num_output": 64,
-     "weight_init": {"type": "kaiming_normal"}, "bias_init": {"type": "constant", "value": 0.0}},
-    {"name": "relu6", "type": "relu"},
-    {"name": "drop6", "type": "dropout", "ratio": 0.5},
-    {"name": "fc8", "type": "inner_product", "num_output": 5,
-     "weight_init": {"type": "kaiming_normal"}, "bias_init": {"type": "constant", "value": 0.0}}
-  ]
-})";
-
-int RunCommand(const std::string& args, std::string* output) {
-  return test_util::RunPosereg(args, output, /*timeout_seconds=*/120);
-}
 
 class PretrainerTest : public ::testing::Test {
  protected:
@@ -61,9 +34,11 @@ class PretrainerTest : public ::testing::Test {
     std::string error;
     ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
     arch_ = dir_ + "/tiny.json";
-    ASSERT_TRUE(util::WriteFileAtomically(arch_, kTinyArchitecture, &error))
+    ASSERT_TRUE(util::WriteFileAtomically(
+        arch_, test_util::kTinyPretrainArchitecture, &error))
         << error;
   }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
 
   // Category target (12 classes), 32 x 32 crops of 48 x 48 renders.
   PretrainOptions Tiny(const std::string& name) const {
@@ -296,7 +271,7 @@ TEST_F(PretrainerTest, OptionsAreChecked) {
   EXPECT_TRUE(ok.Check(&error)) << error;
 
   // An architecture without a classifier at the end.
-  std::string text = kTinyArchitecture;
+  std::string text = test_util::kTinyPretrainArchitecture;
   const size_t fc8 = text.find(",\n    {\"name\": \"fc8\"");
   ASSERT_NE(fc8, std::string::npos);
   text = text.substr(0, fc8) + "\n  ]\n}";
@@ -312,58 +287,6 @@ TEST_F(PretrainerTest, OptionsAreChecked) {
   ok.architecture = dir_ + "/missing.json";
   EXPECT_FALSE(PretrainArchitecture(ok, &spec, &error));
   EXPECT_NE(error.find("missing.json"), std::string::npos) << error;
-}
-
-TEST_F(PretrainerTest, CliRejectsBadFlags) {
-  struct Case {
-    std::string args;
-    int exit_code;
-    std::string expected;
-  };
-  const std::string out = " --out=" + dir_ + "/cli.h5";
-  const Case cases[] = {
-      {"pretrain", 1, "pretrain: --out is required"},
-      {"pretrain --epochs=0" + out, 1,
-       "pretrain: --epochs must be >= 1, got 0"},
-      {"pretrain --target=pose" + out, 1,
-       "pretrain: --target: unknown value 'pose' (instance, instance_view, "
-       "category)"},
-      {"pretrain --batch_size=64 --images_per_epoch=100" + out, 1,
-       "--images_per_epoch must be a positive multiple of batch_size (64)"},
-      {"pretrain --optimizer=lbfgs" + out, 1,
-       "--optimizer must be sgd or adam, got 'lbfgs'"},
-      {"pretrain --arch=" + dir_ + "/none.json" + out, 1,
-       "--arch: file '" + dir_ + "/none.json' not found"},
-      {"pretrain --learning_rate=abc" + out, 1, "learning_rate"},
-      {"pretrain --solver=adam" + out, 2, "unknown flag --solver"},
-  };
-  for (const Case& c : cases) {
-    std::string output;
-    EXPECT_EQ(RunCommand(c.args, &output), c.exit_code) << c.args << "\n"
-                                                        << output;
-    EXPECT_NE(output.find(c.expected), std::string::npos) << c.args << "\n"
-                                                          << output;
-    EXPECT_FALSE(util::FileExists(dir_ + "/cli.h5"));
-  }
-}
-
-TEST_F(PretrainerTest, CliTrainsAndResumes) {
-  const std::string args =
-      "pretrain --arch=" + arch_ + " --out=" + dir_ +
-      "/cli_run.h5 --target=category --cad_per_class=2 --render_size=48 "
-      "--supersample=1 --batch_size=16 --images_per_epoch=64 --epochs=2 "
-      "--val_images=24 --optimizer=adam --learning_rate=0.002 "
-      "--warmup_steps=2";
-  std::string output;
-  ASSERT_EQ(RunCommand(args + " --max_steps=5", &output), 0) << output;
-  EXPECT_NE(output.find("stopped at step 5/8"), std::string::npos) << output;
-  EXPECT_NE(output.find("held-out loss"), std::string::npos) << output;
-  EXPECT_FALSE(util::FileExists(dir_ + "/cli_run.h5"));
-  ASSERT_EQ(RunCommand(args, &output), 0) << output;
-  EXPECT_NE(output.find("resuming from"), std::string::npos) << output;
-  EXPECT_NE(output.find("| 2 |"), std::string::npos) << output;
-  EXPECT_NE(output.find("eta"), std::string::npos) << output;
-  EXPECT_TRUE(util::FileExists(dir_ + "/cli_run.h5"));
 }
 
 // The shipped default feature network (data/models/README.md): it loads,

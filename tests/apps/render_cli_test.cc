@@ -3,12 +3,15 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <cctype>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <regex>
 #include <string>
+#include <utility>
 
 #include "tests/cli_test_util.h"
 
@@ -64,6 +67,75 @@ TEST_F(RenderCli, WritesDatasetAndContactSheet) {
   // No temporary files are left behind.
   for (const auto& e : fs::recursive_directory_iterator(dir_))
     EXPECT_EQ(e.path().string().find(".tmp."), std::string::npos) << e.path();
+}
+
+// The id format that `render --help` states (in the usage text and at
+// --split), with its placeholders filled in, as a regular expression:
+// <split>, <source> and <cls> become the values of the run and NNNNNN six
+// digits; other characters stand for themselves.
+std::string IdPatternToRegex(std::string pattern, const std::string& split,
+                             const std::string& source,
+                             const std::string& cls) {
+  const std::pair<std::string, std::string> fills[] = {
+      {"<split>", split}, {"<source>", source}, {"<cls>", cls}};
+  for (const auto& [name, value] : fills) {
+    for (size_t at; (at = pattern.find(name)) != std::string::npos;) {
+      pattern.replace(at, name.size(), value);
+    }
+  }
+  std::string regex;
+  for (size_t i = 0; i < pattern.size(); ++i) {
+    if (pattern.compare(i, 6, "NNNNNN") == 0) {
+      regex += "[0-9]{6}";
+      i += 5;
+    } else if (std::isalnum(static_cast<unsigned char>(pattern[i])) ||
+               pattern[i] == '_') {
+      regex += pattern[i];
+    } else {
+      regex += std::string("\\") + pattern[i];
+    }
+  }
+  return regex;
+}
+
+// The text that follows `marker` in `text` up to the first character of
+// `stop`, or "" (with a test failure) when `marker` is absent.
+std::string TextAfter(const std::string& text, const std::string& marker,
+                      const std::string& stop) {
+  const size_t at = text.find(marker);
+  if (at == std::string::npos) {
+    ADD_FAILURE() << "'" << marker << "' not in:\n" << text;
+    return "";
+  }
+  const size_t begin = at + marker.size();
+  return text.substr(begin, text.find_first_of(stop, begin) - begin);
+}
+
+TEST_F(RenderCli, HelpStatesTheIdsOfTheFilesItWrites) {
+  const Result help = RunRender("--help");
+  ASSERT_EQ(help.exit_code, 0) << help.output;
+  // "Writes Annotations/<cls>_<source>/<id>.mat" in the usage text and
+  // "ids are <id>" at --split.
+  const std::string usage_id =
+      TextAfter(help.output, "Writes Annotations/<cls>_<source>/", ".");
+  const std::string split_id = TextAfter(help.output, "ids are ", " ");
+  ASSERT_FALSE(usage_id.empty());
+  EXPECT_EQ(usage_id, split_id);
+
+  const Result r = RunRender("--out=" + dir_ +
+                             "/ds --classes=car --images_per_class=2 "
+                             "--size=32 --split=val --quiet");
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  const std::regex id(IdPatternToRegex(usage_id, "val", "imagenet", "car"));
+  int annotations = 0;
+  for (const auto& e :
+       fs::directory_iterator(dir_ + "/ds/Annotations/car_imagenet")) {
+    ++annotations;
+    EXPECT_EQ(e.path().extension(), ".mat") << e.path();
+    EXPECT_TRUE(std::regex_match(e.path().stem().string(), id))
+        << e.path().filename() << " is not " << usage_id;
+  }
+  EXPECT_EQ(annotations, 2);
 }
 
 TEST_F(RenderCli, FreshContactSheetWithoutDataset) {
