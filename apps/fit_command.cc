@@ -33,10 +33,11 @@ DEFINE_double(learning_rate, 1e-3, "adam/sgd: base learning rate");
 DEFINE_string(schedule, "inverse",
               "adam/sgd: constant | inverse (lr/(1+epoch)) | step:<n>:<gamma>");
 DEFINE_double(momentum, 0.9, "sgd: momentum");
-DEFINE_double(weight_decay, 0.0,
+DEFINE_string(weight_decay, "0",
               "Every solver: L2 (Tikhonov) term lambda/2 |W|^2 on the head's "
               "weight matrices (Ceres: in the objective; adam/sgd: weight "
-              "decay)");
+              "decay). A list (e.g. 1,3,10) with a validation set: each "
+              "category keeps the value with the best validation MedErr");
 DEFINE_bool(select_best, true,
             "Keep the iterate with the best validation MedErr, not the last");
 DEFINE_int32(patience, 10,
@@ -121,7 +122,23 @@ int RunFit(int argc, char** argv) {
   o.learning_rate = FLAGS_learning_rate;
   o.schedule = FLAGS_schedule;
   o.momentum = FLAGS_momentum;
-  o.weight_decay = FLAGS_weight_decay;
+  {
+    std::stringstream list(FLAGS_weight_decay);
+    std::string item;
+    while (std::getline(list, item, ',')) {
+      char* end = nullptr;
+      const double v = std::strtod(item.c_str(), &end);
+      if (item.empty() || *end != '\0' || !(v >= 0)) {
+        return Fail("fit: --weight_decay: '" + item +
+                    "' is not a non-negative number");
+      }
+      o.weight_decay_candidates.push_back(v);
+    }
+    if (o.weight_decay_candidates.empty())
+      return Fail("fit: --weight_decay: empty");
+    o.weight_decay = o.weight_decay_candidates.front();
+    if (o.weight_decay_candidates.size() == 1) o.weight_decay_candidates.clear();
+  }
   o.select_best = FLAGS_select_best;
   o.patience = FLAGS_patience;
   o.holdout_fraction = FLAGS_holdout_fraction;

@@ -8,7 +8,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <fstream>
 #include <limits>
 #include <numeric>
 #include <random>
@@ -19,7 +18,9 @@
 #include "network/optimizer.h"
 #include "src/eval/metrics.h"
 #include "src/so3/distance.h"
+#include "src/train/fit_log.h"
 #include "src/util/atomic_file.h"
+#include "src/util/csv.h"
 
 namespace posereg::train {
 namespace {
@@ -738,6 +739,10 @@ bool FitOptions::Check(std::string* error) const {
   if (!(weight_decay >= 0))
     return fail("--weight_decay must be >= 0, got " +
                 std::to_string(weight_decay));
+  for (double wd : weight_decay_candidates) {
+    if (!(wd >= 0))
+      return fail("--weight_decay must be >= 0, got " + std::to_string(wd));
+  }
   if (patience < 0)
     return fail("--patience must be >= 0, got " + std::to_string(patience));
   if (!(holdout_fraction >= 0 && holdout_fraction < 1))
@@ -978,35 +983,6 @@ const char* RepresentationName(RotationParam param) {
   return param == RotationParam::kAxisAngle ? "axis_angle" : "quaternion";
 }
 
-// Appends rows to the per-iteration CSV (header written when the file is new).
-class CsvLog {
- public:
-  explicit CsvLog(const std::string& path) {
-    if (path.empty()) return;
-    const bool exists = util::FileExists(path);
-    out_.open(path, std::ios::app);
-    if (!out_) throw std::runtime_error("cannot write log " + path);
-    if (!exists) {
-      out_ << "class,solver,stage,iteration,wall_seconds,train_cost,val_mederr_"
-              "deg,"
-              "gradient_evaluations\n";
-    }
-  }
-  void Write(const IterationRecord& r) {
-    if (!out_.is_open()) return;
-    char buf[256];
-    std::snprintf(buf, sizeof(buf), "%s,%s,%s,%d,%.4f,%.9g,%.6f,%lld\n",
-                  r.class_name.c_str(), r.solver.c_str(), r.stage.c_str(),
-                  r.iteration, r.wall_seconds, r.train_cost, r.val_mederr_deg,
-                  static_cast<long long>(r.gradient_evaluations));
-    out_ << buf;
-    out_.flush();
-  }
-
- private:
-  std::ofstream out_;
-};
-
 std::string CheckpointPath(const FitOptions& o, const std::string& class_name) {
   return o.checkpoint_dir + "/head_" + class_name + ".h5";
 }
@@ -1036,6 +1012,12 @@ std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim,
        std::to_string(o.lbfgs_segment_iterations) + "|" +
        std::to_string(o.lbfgs_rank) + "|" + std::to_string(o.momentum) + "|" +
        std::to_string(o.weight_decay) + "|" + std::to_string(o.chunk_size) +
+       "|" + [&o] {
+         std::string list;
+         for (double wd : o.weight_decay_candidates)
+           list += std::to_string(wd) + ",";
+         return list;
+       }() +
        "|" + std::to_string(o.batch_norm) + "|" +
        std::to_string(o.init_from_mean) + "|" +
        std::to_string(o.init_output_scale) + "|" + std::to_string(feature_dim) +
@@ -1075,7 +1057,7 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
     if (!util::MakeDirectories(options.checkpoint_dir, &error))
       throw std::runtime_error(error);
   }
-  CsvLog log(options.log_csv);
+  util::CsvAppender log(options.log_csv, FitLogColumns());
   std::vector<HeadFitResult> results;
   for (size_t cls = 0; cls < train.metadata.class_names.size(); ++cls) {
     const std::string& name = train.metadata.class_names[cls];
@@ -1138,10 +1120,60 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
               << (val_ptr ? std::to_string(val_data.data.num_samples)
                           : std::string("no"))
               << (val_ptr && !val ? " held-out" : "") << " validation)";
-    HeadFitResult r = FitHead(
-        options, name, data, val_ptr, head.get(),
-        [&](const IterationRecord& rec) { log.Write(rec); },
-        ProgressPath(options, name), fingerprint);
+    // One fit per weight-decay candidate (the same initial head for each);
+    // with several, the one with the best validation MedErr is kept, and
+    // its log rows carry "wd=<lambda>/" in their stage.
+    std::vector<double> candidates = options.weight_decay_candidates;
+    if (candidates.empty() || !val_ptr) candidates = {options.weight_decay};
+    HeadFitResult r;
+    for (size_t k = 0; k < candidates.size(); ++k) {
+      FitOptions candidate = options;
+      candidate.weight_decay = candidates[k];
+      const bool grid = candidates.size() > 1;
+      const std::string prefix =
+          grid ? "wd=" + util::StrFormat("%g", candidates[k]) + "/" : "";
+      std::unique_ptr<network::Network> fresh =
+          grid ? MakeHead(options, train.metadata.feature_dim,
+                          options.seed * 7919 + cls)
+               : nullptr;
+      network::Network* target = grid ? fresh.get() : head.get();
+      HeadFitResult attempt = FitHead(
+          candidate, name, data, val_ptr, target,
+          [&](const IterationRecord& rec) {
+            IterationRecord row = rec;
+            row.stage = prefix + rec.stage;
+            log.Write(FitLogFields(row));
+          },
+          // (No checkpoints without a checkpoint directory.)
+          options.checkpoint_dir.empty() || !grid
+              ? ProgressPath(options, name)
+              : ProgressPath(options, name) + "." + std::to_string(k),
+          fingerprint + (grid ? "|wd" + std::to_string(k) : std::string()));
+      attempt.weight_decay = candidates[k];
+      if (grid) {
+        LOG(INFO) << name << ": weight decay " << candidates[k]
+                  << ": val MedErr " << attempt.val_mederr_deg << " deg";
+      }
+      if (k == 0 || attempt.val_mederr_deg < r.val_mederr_deg) {
+        r = attempt;
+        if (grid) head = std::move(fresh);
+      }
+    }
+    if (candidates.size() > 1) {
+      r.selection += ", weight decay " + util::StrFormat("%g", r.weight_decay) +
+                     " of " + std::to_string(candidates.size());
+      IterationRecord row;
+      row.class_name = name;
+      row.solver = SolverName(options.solver);
+      row.stage = "selected:weight_decay=" +
+                  util::StrFormat("%g", r.weight_decay);
+      row.iteration = r.selected_iteration;
+      row.wall_seconds = r.wall_seconds;
+      row.train_cost = r.final_train_cost;
+      row.val_mederr_deg = r.val_mederr_deg;
+      row.gradient_evaluations = r.gradient_evaluations;
+      log.Write(FitLogFields(row));
+    }
     LOG(INFO) << name << ": done in " << r.wall_seconds << " s, train cost "
               << r.final_train_cost
               << (r.val_mederr_deg >= 0
@@ -1162,8 +1194,12 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
       std::string error;
       if (!util::CommitTemporary(tmp, path, &error))
         throw std::runtime_error(error);
-      std::remove(ProgressPath(options, name)
-                      .c_str());  // superseded by the finished head
+      // Superseded by the finished head (and so are the candidates' own).
+      std::remove(ProgressPath(options, name).c_str());
+      for (size_t k = 0; k < options.weight_decay_candidates.size(); ++k) {
+        std::remove(
+            (ProgressPath(options, name) + "." + std::to_string(k)).c_str());
+      }
     }
     heads->heads[cls] = std::move(head);
     results.push_back(r);

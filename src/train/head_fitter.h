@@ -60,6 +60,10 @@ struct FitOptions {
   // stages: in the Ceres L-BFGS cost and gradient, as a ridge residual block
   // in LM, as weight decay (gradient += lambda w) in Adam and SGD.
   double weight_decay = 0.0;
+  // With a validation set and more than one value: each category is fitted
+  // once per value (from the same initial head) and keeps the fit with the
+  // best validation MedErr; weight_decay is then not used.
+  std::vector<double> weight_decay_candidates;
 
   // Model selection on held-out data. Every validation (at each log row)
   // scores the head by its validation MedErr; the head that is kept is the
@@ -136,6 +140,7 @@ struct HeadFitResult {
   std::string selected_stage;
   int selected_iteration = -1;
   std::string selection;  // "best validation MedErr" or "last iterate"
+  double weight_decay = 0;  // the kept fit's
 };
 
 // A trained set of heads, one per class present in the training cache.

@@ -399,6 +399,55 @@ TEST(RegularisationTest, WeightDecayShrinksTheWeightsOfEverySolver) {
   }
 }
 
+// A weight-decay grid keeps, per category, the candidate whose own fit has
+// the best validation MedErr: the same head a single-value fit with that
+// value gives.
+TEST(RegularisationTest, WeightDecayGridKeepsTheBestValidatedCandidate) {
+  const features::FeatureCache train = Cache(60, 2);
+  const features::FeatureCache val = Cache(100, 3);
+  FitOptions o = SmallHead(Solver::kCeresLbfgs, RotationParam::kAxisAngle);
+  o.hidden = {32};
+  o.stage1_iterations = 20;
+  o.stage2_iterations = 40;
+  o.log_every = 5;
+  const std::vector<double> grid = {0.0, 1.0, 30.0};
+  std::vector<std::vector<HeadFitResult>> single;
+  std::vector<HeadSet> single_heads(grid.size());
+  for (size_t k = 0; k < grid.size(); ++k) {
+    FitOptions one = o;
+    one.weight_decay = grid[k];
+    single.push_back(FitAllHeads(one, train, &val, &single_heads[k]));
+  }
+  FitOptions gridded = o;
+  gridded.weight_decay_candidates = grid;
+  HeadSet heads;
+  const auto results = FitAllHeads(gridded, train, &val, &heads);
+  ASSERT_EQ(results.size(), 2u);
+  std::set<double> chosen;
+  for (size_t c = 0; c < results.size(); ++c) {
+    size_t best = 0;
+    for (size_t k = 1; k < grid.size(); ++k) {
+      if (single[k][c].val_mederr_deg < single[best][c].val_mederr_deg)
+        best = k;
+    }
+    EXPECT_EQ(results[c].weight_decay, grid[best]) << results[c].class_name;
+    EXPECT_DOUBLE_EQ(results[c].val_mederr_deg,
+                     single[best][c].val_mederr_deg);
+    ExpectSameHead(*heads.heads[c], *single_heads[best].heads[c],
+                   results[c].class_name);
+    chosen.insert(results[c].weight_decay);
+  }
+  // The candidates differ enough to matter: at least one is worse.
+  double spread = 0;
+  for (size_t c = 0; c < results.size(); ++c) {
+    for (size_t k = 0; k < grid.size(); ++k) {
+      spread = std::max(spread, single[k][c].val_mederr_deg -
+                                    results[c].val_mederr_deg);
+    }
+  }
+  EXPECT_GT(spread, 0.1);
+}
+
 TEST(ResumeSettingsTest, ProgressFromOtherSettingsIsIgnored) {
   const features::FeatureCache train = Cache(100, 2);
   FitOptions o = SmallHead(Solver::kAdam, RotationParam::kAxisAngle);
