@@ -1,18 +1,25 @@
 // `posereg demo`: the whole pipeline on the embedded synthetic default, each
 // step a posereg subcommand run as a child process (apps/subprocess.h):
 //   1. render   training images with real-like poses (imagenet_train), a
-//               uniformly rendered set (synthetic_train), and a test set at
-//               the real PASCAL3D+ val poses when ../shared/data/pascal3d is
-//               there (pascal_val; real-like poses otherwise)
-//   2. cache    fc6 features of the shipped default network, flip-augmented
+//               uniformly rendered set (synthetic_train), a validation set
+//               with real-like poses of other objects (imagenet_val), and a
+//               test set at the real PASCAL3D+ val poses when
+//               ../shared/data/pascal3d is there (pascal_val; real-like
+//               poses otherwise)
+//   2. cache    fc6 features of the shipped default network (training set
+//               flip-augmented)
 //   3. fit      one head per category with the default Ceres solver, and
-//               with Adam for comparison
-//   4. finetune the features and heads end to end
+//               with Adam for comparison; each keeps the iterate with the
+//               best validation MedErr (imagenet_val) and stops early
+//   4. finetune the features and heads end to end, keeping the epoch with
+//               the best validation MedErr
 //   5. cache    the test set with the fine-tuned features
 //   6. eval     the paper-layout table: per-category mean rotation (a
 //               constant baseline), fitted heads (Ceres, Adam), fine-tuned
 //               (from the Ceres heads), fine-tuned with flip test-time
 //               augmentation
+// Every choice (iterations, the kept iterate and epoch) is made on the
+// validation split; the test set is used once, for the table.
 // Every step resumes: rerunning the demo after an interruption continues.
 #include <gflags/gflags.h>
 
@@ -66,9 +73,17 @@ std::string DefaultPoseList() {
   return util::FileExists(path) ? path : "";
 }
 
+// The head (256, 64) and the Ceres fit's weight decay (10) were chosen on
+// the validation split (imagenet_val) of the aeroplane, car and chair
+// subset, never on the test set: Ceres L-BFGS mean val MedErr 42.1 deg
+// (1024,256, decay 1e-3), 35.8 (1024,256, 0.1); at 256,64 (2x faster)
+// 39.6 (decay 0), 35.8 (0.1), 32.0 (1), 30.5 (3), 29.7 (10), 42.0 (30);
+// Adam 27.3 at either size (docs/solvers.md). A single value lost to the
+// constant on bottle and dining table (the fit kept the mean-rotation
+// start), so each category picks its decay from 0.1, 1, 10 on validation.
 struct Scale {
   std::string classes;
-  int train_per_class, uniform_per_class, test_per_class;
+  int train_per_class, uniform_per_class, val_per_class, test_per_class;
   std::string hidden;
   int stage1_iterations, stage2_iterations;
   int finetune_epochs;
@@ -85,8 +100,8 @@ int RunDemo(int argc, char** argv) {
                 "data/models/README.md, or give --model=)");
   }
   const Scale scale =
-      FLAGS_tiny ? Scale{"car,chair,bus", 300, 60, 40, "256,64", 50, 150, 1}
-                 : Scale{"all", 240, 80, 60, "1024,256", 50, 150, 2};
+      FLAGS_tiny ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 1}
+                 : Scale{"all", 240, 80, 80, 60, "256,64", 50, 150, 2};
   std::string pose_list = FLAGS_test_poses;
   if (pose_list.empty() && !FLAGS_tiny) pose_list = DefaultPoseList();
   std::string error;
@@ -110,6 +125,11 @@ int RunDemo(int argc, char** argv) {
         "--images_per_class=" + std::to_string(scale.uniform_per_class),
         "--sampler=uniform", "--size=128", "--split=train",
         "--source=synthetic", "--seed=2", quiet}},
+      {"render a validation set (real-like poses, other objects)",
+       {"render", "--out=" + data, "--classes=" + scale.classes,
+        "--images_per_class=" + std::to_string(scale.val_per_class),
+        "--sampler=real", "--size=128", "--split=val", "--source=imagenet",
+        "--seed=4", quiet}},
       {pose_list.empty()
            ? "render the test set (real-like poses)"
            : "render the test set at the PASCAL3D+ val poses of " + pose_list,
@@ -130,29 +150,35 @@ int RunDemo(int argc, char** argv) {
        {"cache", "--dataset=" + data, "--split=imagenet_train+synthetic_train",
         "--model=" + model, "--layer=fc6", "--augment=flip",
         "--out=" + out + "/train_fc6.h5", quiet}},
+      {"cache validation features",
+       {"cache", "--dataset=" + data, "--split=imagenet_val",
+        "--model=" + model, "--layer=fc6", "--augment=none",
+        "--out=" + out + "/val_fc6.h5", quiet}},
       {"cache test features",
        {"cache", "--dataset=" + data, "--split=pascal_val", "--filter=vk",
         "--model=" + model, "--layer=fc6", "--augment=flip",
         "--out=" + out + "/test_fc6.h5", quiet}},
       {"fit one head per category (ceres_lbfgs, MSE warm start then geodesic)",
-       {"fit", "--cache=" + out + "/train_fc6.h5", "--solver=ceres_lbfgs",
-        "--hidden=" + scale.hidden,
+       {"fit", "--cache=" + out + "/train_fc6.h5",
+        "--val_cache=" + out + "/val_fc6.h5", "--solver=ceres_lbfgs",
+        "--hidden=" + scale.hidden, "--weight_decay=0.1,1,10",
         "--stage1_iterations=" + std::to_string(scale.stage1_iterations),
         "--stage2_iterations=" + std::to_string(scale.stage2_iterations),
-        "--log_every=10", "--out=" + out + "/heads.h5", seed, quiet}},
+        "--log_every=5", "--out=" + out + "/heads.h5", seed, quiet}},
       // The paper's first-order solver on the same cache, for comparison:
       // on this small training set its mini-batch noise generalises better
       // than a full-batch Ceres solve (docs/solvers.md).
       {"fit the same heads with Adam, for comparison",
-       {"fit", "--cache=" + out + "/train_fc6.h5", "--solver=adam",
-        "--hidden=" + scale.hidden, "--log_every=10",
+       {"fit", "--cache=" + out + "/train_fc6.h5",
+        "--val_cache=" + out + "/val_fc6.h5", "--solver=adam",
+        "--hidden=" + scale.hidden, "--log_every=1",
         "--out=" + out + "/heads_adam.h5", seed, quiet}},
       {"fine-tune features and heads end to end (SGD)",
        {"finetune", "--dataset=" + data,
         "--split=imagenet_train+synthetic_train", "--model=" + model,
         "--heads=" + out + "/heads.h5", "--out=" + out + "/finetuned",
-        "--finetune_epochs=" + std::to_string(scale.finetune_epochs), seed,
-        quiet}},
+        "--finetune_epochs=" + std::to_string(scale.finetune_epochs),
+        "--finetune_val_split=imagenet_val", seed, quiet}},
       {"cache test features with the fine-tuned network",
        {"cache", "--dataset=" + data, "--split=pascal_val", "--filter=vk",
         "--model=" + out + "/finetuned/model.h5", "--layer=fc6",
@@ -201,6 +227,40 @@ int RunDemo(int argc, char** argv) {
         direct(train::CacheGroundTruth(test, out + "/test_fc6.h5"), pairs);
     const train::HeadSet fitted = train::LoadHeads(out + "/heads.h5");
     const train::HeadSet adam = train::LoadHeads(out + "/heads_adam.h5");
+    // The validation split, on which every choice was made, first.
+    {
+      const features::FeatureCache val =
+          features::ReadFeatureCache(out + "/val_fc6.h5");
+      const auto val_truth =
+          train::CacheGroundTruth(val, out + "/val_fc6.h5");
+      const std::vector<
+          std::pair<std::string, std::vector<eval::PosePrediction>>>
+          val_runs = {
+              {"category mean rotation",
+               train::PredictCategoryMeanRotation(train, val,
+                                                  out + "/train_fc6.h5")},
+              {"fc6 + ceres_lbfgs heads",
+               train::PredictCacheWithHeads(fitted, out + "/heads.h5", val,
+                                            "validation")},
+              {"fc6 + adam heads",
+               train::PredictCacheWithHeads(adam, out + "/heads_adam.h5", val,
+                                            "validation")},
+          };
+      std::vector<eval::NamedReport> val_reports;
+      for (const auto& [name, predictions] : val_runs) {
+        if (auto problem = eval::CheckPredictionsMatch(predictions, val_truth))
+          return Fail("demo: validation: " + name + ": " + *problem);
+        val_reports.push_back(
+            {name, eval::EvaluatePredictions(predictions, val_truth)});
+      }
+      if (!eval::WriteEvalResults(out + "/results_val", val_reports, &error))
+        return Fail("demo: " + error);
+      std::cout << "\nValidation (imagenet_val: real-like poses of other "
+                   "objects; the fine-tuning's validation is in its step "
+                   "above):\n"
+                << eval::ResultsMarkdown(val_reports)
+                << "\nTest (" << truth.size() << " objects, used once):\n";
+    }
     const train::HeadSet finetuned =
         train::LoadHeads(out + "/finetuned/heads.h5");
     const auto fitted_all =

@@ -29,6 +29,13 @@ DEFINE_bool(
     finetune_flip, true,
     "Mirror each sample with probability 1/2 (label R(-az, el, -theta))");
 DEFINE_int32(max_objects, 0, "Use only the first n objects (0: all)");
+DEFINE_string(finetune_val_split, "",
+              "Validation split of --dataset (e.g. imagenet_val): scored "
+              "before training and after every epoch (mean per-category "
+              "MedErr)");
+DEFINE_bool(finetune_keep_best, true,
+            "With --finetune_val_split: write the weights of the epoch with "
+            "the best validation MedErr (0: the input), not the last");
 DEFINE_int32(max_epochs_this_run, 0,
              "Stop after this many epochs, leaving a checkpoint to resume from "
              "(0: no limit)");
@@ -67,6 +74,8 @@ int RunFinetune(int argc, char** argv) {
   o.seed = FLAGS_seed;
   o.max_objects = FLAGS_max_objects;
   o.max_epochs_this_run = FLAGS_max_epochs_this_run;
+  o.val_split = FLAGS_finetune_val_split;
+  o.keep_best = FLAGS_finetune_keep_best;
   if (FLAGS_classes != "all" && !FLAGS_classes.empty()) {
     std::stringstream ss(FLAGS_classes);
     std::string name;
@@ -88,12 +97,21 @@ int RunFinetune(int argc, char** argv) {
   std::signal(SIGINT, SIG_DFL);
   std::signal(SIGTERM, SIG_DFL);
   if (!ok) return Fail(error);
+  const bool validated = result.num_val_samples > 0;
   std::printf(
-      "| epoch | learning rate | train loss (rad) | images/s | seconds |\n");
-  std::printf("|---:|---:|---:|---:|---:|\n");
+      "| epoch | learning rate | train loss (rad) | val loss (rad) | val "
+      "MedErr (deg) | images/s | seconds |\n");
+  std::printf("|---:|---:|---:|---:|---:|---:|---:|\n");
+  if (validated && !result.resumed) {
+    std::printf("| 0 | - | - | %.4f | %.2f | - | - |\n",
+                result.initial_val_loss, result.initial_val_mederr_deg);
+  }
   for (const auto& e : result.epochs) {
-    std::printf("| %d | %.3g | %.4f | %.1f | %.1f |\n", e.epoch,
-                e.learning_rate, e.train_loss, e.images_per_second, e.seconds);
+    std::printf("| %d | %.3g | %.4f | %s | %s | %.1f | %.1f |\n", e.epoch,
+                e.learning_rate, e.train_loss,
+                validated ? std::to_string(e.val_loss).c_str() : "-",
+                validated ? std::to_string(e.val_mederr_deg).c_str() : "-",
+                e.images_per_second, e.seconds);
   }
   if (!result.finished) {
     std::printf(
@@ -105,11 +123,18 @@ int RunFinetune(int argc, char** argv) {
   std::printf(
       "%lld objects (%lld skipped); weighted geodesic loss %.4f -> %.4f rad "
       "(%.2f -> %.2f deg)\n"
+      "%s"
       "fine-tuned features: %s\nfine-tuned heads: %s\n",
       static_cast<long long>(result.num_samples),
       static_cast<long long>(result.skipped), result.initial_loss,
       result.final_loss, result.initial_loss * 57.29577951308232,
-      result.final_loss * 57.29577951308232, result.model_path.c_str(),
+      result.final_loss * 57.29577951308232,
+      validated ? ("kept the weights of epoch " +
+                   std::to_string(result.kept_epoch) +
+                   " (best validation MedErr)\n")
+                      .c_str()
+                : "",
+      result.model_path.c_str(),
       result.heads_path.c_str());
   return 0;
 }

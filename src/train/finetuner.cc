@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <map>
 #include <memory>
 #include <numeric>
@@ -15,6 +16,7 @@
 #include "network/optimizer.h"
 #include "src/data/dataset.h"
 #include "src/data/pascal3d_types.h"
+#include "src/eval/metrics.h"
 #include "src/features/object_sampler.h"
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
@@ -43,7 +45,8 @@ struct Sample {
 // settings is not resumed.
 std::string Fingerprint(const FinetuneOptions& o, int64_t samples) {
   std::ostringstream s;
-  s << o.dataset << "|" << o.split << "|" << o.filter << "|" << o.model << "|"
+  s << o.dataset << "|" << o.split << "|" << o.val_split << "|" << o.keep_best
+    << "|" << o.filter << "|" << o.model << "|"
     << o.heads << "|" << o.context_padding << "|" << o.epochs << "|"
     << o.batch_size << "|" << o.optimizer << "|" << o.learning_rate << "|"
     << o.schedule << "|" << o.feature_lr_scale << "|" << o.momentum << "|"
@@ -219,35 +222,38 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     data::Dataset dataset;
     if (!data::LoadDataset(o.dataset, dataset_options, &dataset, error))
       return false;
-    data::SampleFilter filter;
-    data::SampleFilterByName(o.filter, &filter);
-    if (!o.split.empty()) filter.splits = {o.split};
-    for (const auto& [class_id, h] : head_of_class)
-      filter.class_ids.push_back(class_id);
-    std::vector<data::ObjectSample> objects;
-    if (!data::ListSamples(dataset, filter, &objects, error, nullptr,
-                           /*drop_missing_splits=*/o.split.empty())) {
-      *error = o.dataset + ": " + *error;
-      return false;
-    }
-    if (o.max_objects > 0 && static_cast<int>(objects.size()) > o.max_objects) {
-      objects.resize(o.max_objects);
-    }
     features::SamplingOptions sampling;
     sampling.mode = features::AugmentMode::kFlip;
     sampling.crop.output_size = side;
     sampling.crop.context_padding = o.context_padding;
     features::ObjectSampler sampler(sampling, nullptr);
-    std::vector<Sample> samples;
-    samples.reserve(objects.size());
-    {
-      util::Progress progress("finetune: cropping objects",
+    // The objects of a split expression (empty: the filter's splits) and
+    // their two crops, made as `posereg cache --augment=flip` makes them.
+    auto load_samples = [&](const std::string& split, const std::string& what,
+                            std::vector<Sample>* out, int64_t* skipped) {
+      data::SampleFilter filter;
+      data::SampleFilterByName(o.filter, &filter);
+      if (!split.empty()) filter.splits = {split};
+      for (const auto& [class_id, h] : head_of_class)
+        filter.class_ids.push_back(class_id);
+      std::vector<data::ObjectSample> objects;
+      if (!data::ListSamples(dataset, filter, &objects, error, nullptr,
+                             /*drop_missing_splits=*/split.empty())) {
+        *error = o.dataset + ": " + *error;
+        return false;
+      }
+      if (o.max_objects > 0 &&
+          static_cast<int>(objects.size()) > o.max_objects) {
+        objects.resize(o.max_objects);
+      }
+      out->reserve(objects.size());
+      util::Progress progress("finetune: cropping " + what,
                               static_cast<int64_t>(objects.size()));
       for (size_t i = 0; i < objects.size(); ++i) {
         features::SkipReason skip;
         progress.Add();
         if (!sampler.Load(objects[i], static_cast<int32_t>(i), &skip)) {
-          ++result->skipped;
+          ++*skipped;
           continue;
         }
         Sample s;
@@ -256,28 +262,53 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           sampler.Render(k, &s.crop[k]);
           s.rotation[k] = sampler.label(k).rotation;
         }
-        samples.push_back(std::move(s));
+        out->push_back(std::move(s));
       }
       progress.Finish();
+      return true;
+    };
+    std::vector<Sample> samples;
+    if (!load_samples(o.split, "training objects", &samples,
+                      &result->skipped)) {
+      return false;
     }
     if (samples.size() < 2) {
       *error = o.dataset + ": fewer than 2 usable objects for fine-tuning (" +
                std::to_string(result->skipped) + " skipped)";
       return false;
     }
+    std::vector<Sample> val_samples;
+    if (!o.val_split.empty()) {
+      int64_t val_skipped = 0;
+      if (!load_samples(o.val_split, "validation objects", &val_samples,
+                        &val_skipped)) {
+        return false;
+      }
+      if (val_samples.empty()) {
+        *error = o.dataset + ": --val_split=" + o.val_split +
+                 ": no usable objects of the heads' classes";
+        return false;
+      }
+      result->num_val_samples = static_cast<int64_t>(val_samples.size());
+    }
     result->num_samples = static_cast<int64_t>(samples.size());
     const int num_heads = static_cast<int>(head_nets.size());
-    std::vector<int64_t> per_head(num_heads, 0);
-    for (const Sample& s : samples) ++per_head[s.head];
-    int present = 0;
-    for (int64_t n : per_head) present += n > 0;
-    std::vector<double> class_weight(num_heads, 0.0);
-    for (int h = 0; h < num_heads; ++h) {
-      if (per_head[h] > 0) {
-        class_weight[h] =
-            static_cast<double>(samples.size()) / (present * per_head[h]);
+    // w_c = N / (C N_c) of a set of samples (see the header).
+    auto class_weights = [num_heads](const std::vector<Sample>& set) {
+      std::vector<int64_t> per_head(num_heads, 0);
+      for (const Sample& s : set) ++per_head[s.head];
+      int present = 0;
+      for (int64_t n : per_head) present += n > 0;
+      std::vector<double> weight(num_heads, 0.0);
+      for (int h = 0; h < num_heads; ++h) {
+        if (per_head[h] > 0) {
+          weight[h] = static_cast<double>(set.size()) / (present * per_head[h]);
+        }
       }
-    }
+      return weight;
+    };
+    const std::vector<double> class_weight = class_weights(samples);
+    const std::vector<double> val_class_weight = class_weights(val_samples);
 
     // The model and the optimiser: one group for the features, one per head
     // (only the batch's head is updated in a step: the others got no
@@ -330,31 +361,55 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     std::vector<double> weights(batch);
     network::Tensor grad(network::Shape{batch, model.output_dim()});
 
-    // Mean weighted loss over the whole set (direct crops), inference mode.
-    auto evaluate_loss = [&]() {
+    // Mean weighted loss over a set (direct crops), inference mode; with
+    // mederr, also the mean over its categories of their MedErr (degrees).
+    auto evaluate = [&](const std::vector<Sample>& set,
+                        const std::vector<double>& set_weight,
+                        double* mederr) {
       model.SetTraining(false);
       double total = 0;
-      std::vector<int> order(samples.size());
-      std::iota(order.begin(), order.end(), 0);
-      for (size_t begin = 0; begin < samples.size(); begin += batch) {
+      std::vector<std::vector<double>> errors(num_heads);
+      const int m = cost_functions::NumOutputs(heads.representation);
+      for (size_t begin = 0; begin < set.size(); begin += batch) {
         const int rows =
-            static_cast<int>(std::min<size_t>(batch, samples.size() - begin));
+            static_cast<int>(std::min<size_t>(batch, set.size() - begin));
         targets.clear();
         for (int r = 0; r < rows; ++r) {
-          const Sample& s = samples[begin + r];
+          const Sample& s = set[begin + r];
           features::NormalizeCrop(s.crop[0], metadata.preprocessing,
                                   images.data() + r * crop_floats);
           class_ids[r] = s.head;
           targets.emplace_back(s.rotation[0]);
-          weights[r] = class_weight[s.head];
+          weights[r] = set_weight[s.head];
         }
         const network::Tensor view =
             images.ViewAs(network::Shape{rows, 3, side, side});
         const network::Tensor& poses = model.Forward(view, class_ids.data());
         total += rows * WeightedGeodesicLoss<float>(heads.representation, poses,
                                                     targets, weights, nullptr);
+        if (!mederr) continue;
+        for (int r = 0; r < rows; ++r) {
+          double out[4];
+          for (int j = 0; j < m; ++j) out[j] = poses.data()[r * m + j];
+          errors[set[begin + r].head].push_back(eval::GeodesicErrorDegrees(
+              cost_functions::OutputToRotation(heads.representation, out),
+              set[begin + r].rotation[0]));
+        }
       }
-      return total / samples.size();
+      if (mederr) {
+        double sum = 0;
+        int present = 0;
+        for (const auto& e : errors) {
+          if (e.empty()) continue;
+          sum += eval::ComputeCategoryMetrics(e).median_error_deg;
+          ++present;
+        }
+        *mederr = present ? sum / present : -1;
+      }
+      return total / set.size();
+    };
+    auto evaluate_loss = [&]() {
+      return evaluate(samples, class_weight, nullptr);
     };
 
     // The heads' BatchNorm statistics: the population statistics of their
@@ -394,6 +449,39 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       }
     };
 
+    // Best-epoch selection on the validation objects: the weights of the
+    // best epoch so far (feature network, then each head), kept in memory
+    // and in the checkpoint.
+    const bool validate = !val_samples.empty();
+    std::vector<network::Network*> all_networks = {feature_net};
+    for (network::Network* h : head_pointers) all_networks.push_back(h);
+    std::vector<std::vector<float>> best_weights(all_networks.size());
+    double best_val = std::numeric_limits<double>::infinity();
+    int best_epoch = -1;
+    auto snapshot = [&](int epoch, double val_mederr) {
+      best_val = val_mederr;
+      best_epoch = epoch;
+      for (size_t i = 0; i < all_networks.size(); ++i) {
+        const auto& p = all_networks[i]->flat_parameters();
+        best_weights[i].assign(p.data(), p.data() + p.size());
+      }
+    };
+    // Scores the current weights on the validation objects (the heads'
+    // statistics refreshed first, as inference uses them).
+    auto validate_now = [&](FinetuneEpoch* record) {
+      recompute_head_statistics();
+      double mederr = -1;
+      const double loss = evaluate(val_samples, val_class_weight, &mederr);
+      if (record) {
+        record->val_loss = loss;
+        record->val_mederr_deg = mederr;
+      } else {
+        result->initial_val_loss = loss;
+        result->initial_val_mederr_deg = mederr;
+      }
+      return mederr;
+    };
+
     // Resume.
     std::string error_text;
     if (!util::MakeDirectories(o.out_dir, &error_text)) {
@@ -429,6 +517,18 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         first_epoch =
             static_cast<int>(file.GetIntAttribute("/", "epochs_done"));
         result->initial_loss = file.GetDoubleAttribute("/", "initial_loss");
+        if (validate && file.HasAttribute("/", "best_epoch")) {
+          best_epoch = static_cast<int>(file.GetIntAttribute("/", "best_epoch"));
+          best_val = file.GetDoubleAttribute("/", "best_val_mederr_deg");
+          result->initial_val_loss =
+              file.GetDoubleAttribute("/", "initial_val_loss");
+          result->initial_val_mederr_deg =
+              file.GetDoubleAttribute("/", "initial_val_mederr_deg");
+          for (size_t i = 0; i < all_networks.size(); ++i) {
+            best_weights[i] =
+                file.ReadFloat("/best/" + std::to_string(i), nullptr);
+          }
+        }
         result->resumed = true;
         LOG(INFO) << "finetune: resuming after epoch " << first_epoch
                   << " from " << checkpoint;
@@ -437,7 +537,10 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
                      << " is from other settings; starting afresh";
       }
     }
-    if (!result->resumed) result->initial_loss = evaluate_loss();
+    if (!result->resumed) {
+      result->initial_loss = evaluate_loss();
+      if (validate) snapshot(0, validate_now(nullptr));
+    }
 
     int epochs_this_run = 0;
     for (int epoch = first_epoch; epoch < o.epochs; ++epoch) {
@@ -504,6 +607,13 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       record.train_loss = epoch_loss / std::max<int64_t>(seen, 1);
       record.seconds = Seconds(start);
       record.images_per_second = seen / std::max(record.seconds, 1e-9);
+      if (validate) {
+        const double mederr = validate_now(&record);
+        if (mederr < best_val) snapshot(epoch + 1, mederr);
+        LOG(INFO) << "finetune: epoch " << epoch + 1 << " validation MedErr "
+                  << mederr << " deg (best " << best_val << " at epoch "
+                  << best_epoch << ")";
+      }
       result->epochs.push_back(record);
       ++epochs_this_run;
       // Checkpoint.
@@ -529,6 +639,19 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         file.SetAttribute("/", "fingerprint", fingerprint);
         file.SetAttribute("/", "epochs_done", static_cast<int64_t>(epoch + 1));
         file.SetAttribute("/", "initial_loss", result->initial_loss);
+        if (validate) {
+          file.SetAttribute("/", "best_epoch",
+                            static_cast<int64_t>(best_epoch));
+          file.SetAttribute("/", "best_val_mederr_deg", best_val);
+          file.SetAttribute("/", "initial_val_loss", result->initial_val_loss);
+          file.SetAttribute("/", "initial_val_mederr_deg",
+                            result->initial_val_mederr_deg);
+          for (size_t i = 0; i < all_networks.size(); ++i) {
+            file.Write("/best/" + std::to_string(i),
+                       {static_cast<int64_t>(best_weights[i].size())},
+                       best_weights[i].data());
+          }
+        }
       }
       if (!util::CommitTemporary(tmp, checkpoint, &error_text)) {
         *error = error_text;
@@ -545,6 +668,16 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     if (static_cast<int>(result->epochs.size()) + first_epoch < o.epochs)
       return true;
 
+    result->kept_epoch = o.epochs;
+    if (validate && o.keep_best && best_epoch >= 0 && best_epoch != o.epochs) {
+      for (size_t i = 0; i < all_networks.size(); ++i) {
+        std::copy(best_weights[i].begin(), best_weights[i].end(),
+                  all_networks[i]->flat_parameters().data());
+      }
+      result->kept_epoch = best_epoch;
+      LOG(INFO) << "finetune: keeping epoch " << best_epoch
+                << " (best validation MedErr " << best_val << " deg)";
+    }
     recompute_head_statistics();
     result->final_loss = evaluate_loss();
 

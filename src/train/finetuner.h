@@ -75,6 +75,12 @@ struct FinetuneOptions {
   int max_epochs_this_run = 0;
   bool show_progress = true;
   const std::atomic<bool>* stop_requested = nullptr;
+  // Validation objects (a split of the same dataset, direct crops): scored
+  // before the first epoch and after every one by the mean over categories
+  // of their MedErr. With keep_best, the outputs are the weights of the best
+  // scoring epoch (0: the input model and heads), not the last.
+  std::string val_split;
+  bool keep_best = true;
 
   bool Check(std::string* error) const;
 };
@@ -85,6 +91,10 @@ struct FinetuneEpoch {
   double train_loss = 0;  // weighted geodesic loss, radians
   double seconds = 0;
   double images_per_second = 0;
+  // With a validation split: its weighted loss (radians) and the mean over
+  // categories of the MedErr (degrees), inference mode; -1 without one.
+  double val_loss = -1;
+  double val_mederr_deg = -1;
 };
 
 struct FinetuneResult {
@@ -97,6 +107,10 @@ struct FinetuneResult {
   // the heads' BatchNorm statistics are recomputed).
   double initial_loss = 0;
   double final_loss = 0;
+  int64_t num_val_samples = 0;
+  double initial_val_loss = -1;  // before the first epoch
+  double initial_val_mederr_deg = -1;
+  int kept_epoch = -1;  // the epoch whose weights were written (0: input)
   std::vector<FinetuneEpoch> epochs;
   std::string model_path;
   std::string heads_path;
