@@ -995,7 +995,7 @@ std::string ProgressPath(const FitOptions& o, const std::string& class_name) {
 // A stable fingerprint of the options that change the result, so a
 // checkpoint from other settings is not silently reused.
 std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim,
-                               int64_t num_train) {
+                               int64_t num_train, int64_t num_val) {
   std::string s = std::string(SolverName(o.solver)) + "|" +
                   RepresentationName(o.representation);
   for (int h : o.hidden) s += "|" + std::to_string(h);
@@ -1023,7 +1023,7 @@ std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim,
        std::to_string(o.init_output_scale) + "|" + std::to_string(feature_dim) +
        "|" + std::to_string(num_train) + "|" + std::to_string(o.select_best) +
        "|" + std::to_string(o.patience) + "|" +
-       std::to_string(o.holdout_fraction);
+       std::to_string(o.holdout_fraction) + "|" + std::to_string(num_val);
   return s;
 }
 
@@ -1075,8 +1075,11 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
     if (data.data.num_samples == 0) continue;
     const ClassData* val_ptr =
         val_data.data.num_samples > 0 ? &val_data : nullptr;
-    const std::string fingerprint = OptionsFingerprint(
-        options, train.metadata.feature_dim, data.data.num_samples);
+    // The validation rows choose the kept iterate: their count is part of
+    // the settings (a checkpoint made with other validation is not reused).
+    const std::string fingerprint =
+        OptionsFingerprint(options, train.metadata.feature_dim,
+                           data.data.num_samples, val_data.data.num_samples);
     // Resume: a finished class's checkpoint with the same settings is reused.
     if (!options.checkpoint_dir.empty() &&
         util::FileExists(CheckpointPath(options, name))) {

@@ -99,10 +99,11 @@ TEST_F(FitEvalCliTest, FitThenEvalHeadsReportsLowErrorAndWritesTables) {
     EXPECT_THAT(out, HasSubstr(expected))
         << "the eval table should show " << expected;
   }
-  // Resuming: a second fit with the same settings reuses the checkpoints.
+  // Resuming: a second fit with the same settings (the validation cache
+  // too: it chooses the kept iterate) reuses the checkpoints.
   ASSERT_EQ(
-      RunCommand("fit --cache=" + dir_ +
-                     "/train.h5 --hidden=64,32 --solver=ceres_lbfgs "
+      RunCommand("fit --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
+                     "/test.h5 --hidden=64,32 --solver=ceres_lbfgs "
                      "--stage1_iterations=50 --stage2_iterations=150 --out=" +
                      dir_ + "/heads.h5",
                  &out),
