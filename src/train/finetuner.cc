@@ -466,10 +466,14 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         best_weights[i].assign(p.data(), p.data() + p.size());
       }
     };
+    // True while the heads' statistics are those of the current weights
+    // (validation refreshes them; the next epoch then need not).
+    bool statistics_current = false;
     // Scores the current weights on the validation objects (the heads'
     // statistics refreshed first, as inference uses them).
     auto validate_now = [&](FinetuneEpoch* record) {
       recompute_head_statistics();
+      statistics_current = true;
       double mederr = -1;
       const double loss = evaluate(val_samples, val_class_weight, &mederr);
       if (record) {
@@ -556,7 +560,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       // each small batch: the heads were fitted with full-batch statistics,
       // and a batch of a few samples would change their outputs far more
       // than the features change in an epoch.
-      recompute_head_statistics();
+      if (!statistics_current) recompute_head_statistics();
+      statistics_current = false;  // the steps below change the weights
       model.SetTraining(true);
       for (int h = 0; h < num_heads; ++h) head_pointers[h]->SetTraining(false);
       double epoch_loss = 0;
@@ -677,8 +682,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       result->kept_epoch = best_epoch;
       LOG(INFO) << "finetune: keeping epoch " << best_epoch
                 << " (best validation MedErr " << best_val << " deg)";
+      statistics_current = false;
     }
-    recompute_head_statistics();
+    if (!statistics_current) recompute_head_statistics();
     result->final_loss = evaluate_loss();
 
     // Outputs.
