@@ -30,6 +30,14 @@ std::map<std::string, std::string> AllFiles(const std::string& root) {
   return files;
 }
 
+// The real VOC 2012 val poses (POSEREG_SHARED_DIR, else ../shared next to
+// the source tree); the tests that read them skip when it is absent.
+std::string SharedPoseListPath() {
+  const char* shared = std::getenv("POSEREG_SHARED_DIR");
+  return std::string(shared ? shared : POSEREG_SOURCE_DIR "/../shared") +
+         "/data/pascal3d/voc12val_easy_poses.csv";
+}
+
 RenderDatasetOptions Small(const std::string& out, int threads, uint64_t seed) {
   RenderDatasetOptions o;
   o.out_dir = out;
@@ -123,10 +131,7 @@ TEST(ViewpointSampler, UniformCoversWideRanges) {
 }
 
 TEST(ViewpointSampler, PoseListFromSharedData) {
-  const char* shared = std::getenv("POSEREG_SHARED_DIR");
-  const std::string path =
-      std::string(shared ? shared : POSEREG_SOURCE_DIR "/../shared") +
-      "/data/pascal3d/voc12val_easy_poses.csv";
+  const std::string path = SharedPoseListPath();
   if (!fs::exists(path))
     GTEST_SKIP() << "no " << path << " (set POSEREG_SHARED_DIR)";
   std::vector<PoseListEntry> entries;
@@ -204,10 +209,7 @@ TEST(ViewpointSampler, CanonicalAzimuthRuleMatchesTheRealAnnotations) {
   // The rule AnnotatedPose applies is what PASCAL3D+'s annotators did: on
   // the real VOC 2012 val poses it leaves (almost) every bottle and table
   // azimuth where it is, within the spread of the annotations.
-  const char* shared = std::getenv("POSEREG_SHARED_DIR");
-  const std::string path =
-      std::string(shared ? shared : POSEREG_SOURCE_DIR "/../shared") +
-      "/data/pascal3d/voc12val_easy_poses.csv";
+  const std::string path = SharedPoseListPath();
   if (!fs::exists(path))
     GTEST_SKIP() << "no " << path << " (set POSEREG_SHARED_DIR)";
   std::vector<PoseListEntry> entries;
