@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
+#include <filesystem>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -101,6 +102,7 @@ TEST(DemoCliTest, TinyDemoBeatsChanceAndTheMeanRotationBaseline) {
               errors.size(), median);
   EXPECT_LT(median, 60.0);
   EXPECT_LT(median, 1.5 * mederr["fine-tuned"]);
+  std::filesystem::remove_all(out);
 }
 
 }  // namespace

@@ -6,6 +6,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <filesystem>
 #include <random>
 #include <string>
 
@@ -134,6 +135,7 @@ int RunPosereg(const std::string& args) {
 // uninterrupted one does.
 class FinetuneRunTest : public ::testing::Test {
  protected:
+  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
   static void SetUpTestSuite() {
     dir_ = std::string(POSEREG_BINARY_DIR) + "/test_tmp/finetune_" +
            std::to_string(::getpid());

@@ -6,8 +6,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
-#include <set>
 #include <cstdlib>
+#include <filesystem>
+#include <set>
 #include <string>
 
 #include "src/features/synthetic_cache.h"
@@ -118,10 +119,25 @@ void ExpectSameHead(network::Network& a, network::Network& b,
   }
 }
 
+// Every directory FreshDir hands out is removed when the test program ends.
+class FreshDirs : public ::testing::Environment {
+ public:
+  static std::vector<std::string>& dirs() {
+    static std::vector<std::string> all;
+    return all;
+  }
+  void TearDown() override {
+    for (const std::string& dir : dirs()) std::filesystem::remove_all(dir);
+  }
+};
+const auto* const kFreshDirs =
+    ::testing::AddGlobalTestEnvironment(new FreshDirs);
+
 std::string FreshDir(const std::string& name) {
   const std::string dir =
       std::string(POSEREG_BINARY_DIR) + "/test_tmp/head_fitter_" + name;
-  std::system(("rm -rf '" + dir + "'").c_str());
+  std::filesystem::remove_all(dir);
+  FreshDirs::dirs().push_back(dir);
   return dir;
 }
 
