@@ -25,6 +25,9 @@ DEFINE_double(feature_lr_scale, 1.0,
               "the features)");
 DEFINE_double(finetune_momentum, 0.9, "sgd: momentum");
 DEFINE_double(finetune_weight_decay, 5e-4, "L2 weight decay");
+DEFINE_bool(finetune_rescale_heads, true,
+            "Before training, rescale the heads' BatchNorm inputs to unit "
+            "variance (the same function; a step then moves every head alike)");
 DEFINE_bool(
     finetune_flip, true,
     "Mirror each sample with probability 1/2 (label R(-az, el, -theta))");
@@ -70,6 +73,7 @@ int RunFinetune(int argc, char** argv) {
   o.feature_lr_scale = FLAGS_feature_lr_scale;
   o.momentum = FLAGS_finetune_momentum;
   o.weight_decay = FLAGS_finetune_weight_decay;
+  o.rescale_heads = FLAGS_finetune_rescale_heads;
   o.flip = FLAGS_finetune_flip;
   o.seed = FLAGS_seed;
   o.max_objects = FLAGS_max_objects;

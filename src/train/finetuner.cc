@@ -18,6 +18,7 @@
 #include "src/data/pascal3d_types.h"
 #include "src/eval/metrics.h"
 #include "src/features/object_sampler.h"
+#include "src/train/batch_norm_rescale.h"
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
@@ -50,7 +51,7 @@ std::string Fingerprint(const FinetuneOptions& o, int64_t samples) {
     << o.heads << "|" << o.context_padding << "|" << o.epochs << "|"
     << o.batch_size << "|" << o.optimizer << "|" << o.learning_rate << "|"
     << o.schedule << "|" << o.feature_lr_scale << "|" << o.momentum << "|"
-    << o.weight_decay << "|" << o.flip << "|" << o.seed << "|" << o.max_objects
+    << o.weight_decay << "|" << o.rescale_heads << "|" << o.flip << "|" << o.seed << "|" << o.max_objects
     << "|" << samples;
   for (int c : o.class_ids) s << "|c" << c;
   return s.str();
@@ -542,6 +543,14 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       }
     }
     if (!result->resumed) {
+      if (o.rescale_heads) {
+        recompute_head_statistics();
+        int channels = 0;
+        for (network::Network* h : head_pointers)
+          channels += RescaleBatchNormInputsToUnitVariance(h);
+        LOG(INFO) << "finetune: rescaled " << channels
+                  << " BatchNorm input channels of the heads to unit variance";
+      }
       result->initial_loss = evaluate_loss();
       if (validate) snapshot(0, validate_now(nullptr));
     }

@@ -67,6 +67,10 @@ struct FinetuneOptions {
   double feature_lr_scale = 1.0;
   double momentum = 0.9;
   double weight_decay = 5e-4;
+  // Before the first epoch, rescale each head's BatchNorm inputs to unit
+  // variance (src/train/batch_norm_rescale.h: the heads compute the same
+  // function, and a step moves every head by a comparable amount).
+  bool rescale_heads = true;
   bool flip = true;
   uint64_t seed = 1;
   int max_objects = 0;  // 0: all; else the first n objects (quick runs)
