@@ -100,7 +100,7 @@ posereg_library(posereg_train DIRS src/train
 
 file(GLOB app_sources CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/apps/*.cc)
 add_executable(posereg ${app_sources})
-target_link_libraries(posereg PRIVATE posereg_train gflags)
+target_link_libraries(posereg PRIVATE posereg_train)
 target_compile_definitions(posereg PRIVATE
   POSEREG_VERSION="${PROJECT_VERSION}"
   POSEREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -115,9 +115,7 @@ if(POSEREG_BUILD_TESTS)
   # their inputs with), so that a broken file elsewhere does not stop it
   # from building. tests/apps runs the posereg binary and so waits for it;
   # only the groups in cli_test_groups see POSEREG_BIN, so a test elsewhere
-  # that runs the binary does not compile. tests/train is one while
-  # finetuner_test.cc makes its fixture with `posereg render/cache/fit` (to
-  # move to tests/apps).
+  # that runs the binary does not compile.
   set(test_libs_so3 posereg_so3 Ceres::ceres)  # Ceres for the Jet tests
   set(test_libs_util posereg_util)
   set(test_libs_data posereg_data)
@@ -129,7 +127,7 @@ if(POSEREG_BUILD_TESTS)
   set(test_libs_features posereg_features posereg_render)  # renders datasets
   set(test_libs_train posereg_train)
   set(test_libs_apps posereg_train)
-  set(cli_test_groups apps train)
+  set(cli_test_groups apps)
   file(GLOB test_dirs LIST_DIRECTORIES true ${PROJECT_SOURCE_DIR}/tests/*)
   foreach(test_dir ${test_dirs})
     if(IS_DIRECTORY ${test_dir})

@@ -1,14 +1,16 @@
 // The posereg command registry. Each command group lives in one file of apps/
 // and registers its commands with POSEREG_COMMAND; main.cc dispatches on
-// argv[1]. A command's gflags flags are the ones defined in its own file, so
-// `posereg <command> --help` lists exactly those (plus the common flags), and
-// flags of other commands are rejected.
+// argv[1]. A command's flags are the FlagTable its options struct builds
+// (apps/flags.h), so `posereg <command> --help` lists exactly those (plus
+// the common flags), and any other flag is refused.
 #ifndef POSEREG_APPS_COMMAND_H_
 #define POSEREG_APPS_COMMAND_H_
 
 #include <functional>
 #include <string>
 #include <vector>
+
+#include "apps/flags.h"
 
 namespace posereg::apps {
 
@@ -18,7 +20,6 @@ struct Command {
   std::string name;
   std::string summary;  // one line for `posereg help`
   std::string usage;    // shown above the flag list in --help
-  std::string source;   // __FILE__ of the defining file: owns the flags
   CommandFn run;
   int order = 0;  // position in `posereg help`
 };
@@ -29,21 +30,36 @@ struct CommandRegistrar {
   CommandRegistrar(Command command);
 };
 
-// gflags names are global, so flags that several commands use (--out,
-// --seed, ...) are defined once in shared_flags.cc and declared in
-// shared_flags.h; a command lists the shared flags it accepts with
-// POSEREG_SHARED_FLAGS("name", "out", "seed"), and only those appear in (and
-// are accepted by) that command.
-struct SharedFlagsRegistrar {
-  SharedFlagsRegistrar(const char* command, std::vector<std::string> flags);
+// The flags every command accepts (listed under "Common flags:").
+struct CommonOptions {
+  int threads = 0;     // worker threads (0: all cores)
+  bool quiet = false;  // only warnings and errors
+  void AddFlags(FlagTable* flags);
+  // --quiet=true|false, for a child command.
+  std::vector<std::string> ToArgs() const;
 };
+// The common flags of the running command (set by ParseCommandFlags).
+const CommonOptions& Common();
 
-// Parses argv (argv[0] is the command name) into this command's gflags.
-// Prints the command's help and exits 0 on --help; prints one line naming an
-// unknown or foreign flag, or a stray positional argument, and exits 2.
-// Also initialises glog.
-void ParseCommandFlags(const std::string& command_name, int* argc,
-                       char*** argv);
+// Parses argv (argv[0] is the command name) into `flags` (the command's
+// table; the common flags are added here). Prints the command's help and
+// exits 0 on --help; prints one line naming an unknown flag, a bad value or
+// a stray positional argument, and exits 2. Positional arguments are
+// collected in *positional instead when it is given. Also initialises glog.
+void ParseCommandFlags(const std::string& command_name, FlagTable* flags,
+                       int argc, char** argv,
+                       std::vector<std::string>* positional = nullptr);
+
+// The same for an options struct with AddFlags(FlagTable*): returns its
+// table (for FlagTable::Given), which refers to *options.
+template <typename Options>
+FlagTable ParseCommandOptions(const std::string& command_name, int argc,
+                              char** argv, Options* options) {
+  FlagTable flags;
+  options->AddFlags(&flags);
+  ParseCommandFlags(command_name, &flags, argc, argv);
+  return flags;
+}
 
 // Prints "posereg: <message>" to stderr and returns the exit code 1; for
 // commands to report bad input in one line.
@@ -57,11 +73,7 @@ std::string CommandList();
 #define POSEREG_CONCAT(a, b) POSEREG_CONCAT_INNER(a, b)
 #define POSEREG_COMMAND(order, name, summary, usage, fn)   \
   static ::posereg::apps::CommandRegistrar POSEREG_CONCAT( \
-      posereg_command_registrar_, __LINE__)(               \
-      ::posereg::apps::Command{name, summary, usage, __FILE__, fn, order})
-
-#define POSEREG_SHARED_FLAGS(command, ...)                     \
-  static ::posereg::apps::SharedFlagsRegistrar POSEREG_CONCAT( \
-      posereg_shared_flags_registrar_, __LINE__)(command, {__VA_ARGS__})
+      posereg_command_registrar_,                          \
+      __LINE__)(::posereg::apps::Command{name, summary, usage, fn, order})
 
 #endif  // POSEREG_APPS_COMMAND_H_

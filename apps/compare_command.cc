@@ -7,66 +7,87 @@
 //   curves.png       validation MedErr against per-head training time
 //   <variant>/       the fit's heads, log, checkpoints and console output
 
-#include <gflags/gflags.h>
-
-#include <algorithm>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <iostream>
 #include <map>
+#include <optional>
 #include <sstream>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "apps/command.h"
+#include "apps/fit_command.h"
 #include "apps/shared_flags.h"
+#include "apps/stop_signal.h"
 #include "apps/subprocess.h"
 #include "src/eval/line_chart.h"
 #include "src/features/feature_cache.h"
-#include "src/so3/distance.h"
 #include "src/train/fit_log.h"
 #include "src/train/head_fitter.h"
 #include "src/train/solver_comparison.h"
 #include "src/util/atomic_file.h"
 #include "src/util/csv.h"
-
-DEFINE_string(solvers, "ceres_lbfgs,ceres_lm,adam,sgd,ceres_ncg,ceres_bfgs",
-              "Comma-separated variants: ceres_lbfgs, ceres_lm, adam, sgd, and "
-              "the other Ceres line-search directions ceres_ncg (nonlinear "
-              "conjugate gradient), ceres_bfgs (dense BFGS, small heads only), "
-              "ceres_steepest");
-DEFINE_string(fit_args, "",
-              "Extra flags passed to every `posereg fit` run, space separated "
-              "(e.g. \"--stage2_epochs=20 --stage2_iterations=300\")");
-DEFINE_int64(max_bfgs_parameters, 20000,
-             "Skip ceres_bfgs when the head has more parameters (dense BFGS "
-             "keeps a p x p matrix)");
-// Defined by `fit` (apps/fit_command.cc); compare passes them on.
-DECLARE_string(representation);
-DECLARE_string(hidden);
+#include "src/util/shell_words.h"
 
 namespace posereg::apps {
 namespace {
 
-struct Variant {
-  std::string name;
-  std::vector<std::string> fit_flags;
+struct CompareCommandOptions {
+  std::string solvers = "ceres_lbfgs,ceres_lm,adam,sgd,ceres_ncg,ceres_bfgs";
+  std::string fit_args;
+  int64_t max_bfgs_parameters = 20000;
+  std::string out;
+  // --cache, --val_cache, --seed, --representation and --hidden go to
+  // every fit run, as do the fit flags of --fit_args.
+  FitCommandOptions fit;
+
+  void AddFlags(FlagTable* flags) {
+    AddSharedFlag(flags, "cache", &fit.cache);
+    AddSharedFlag(flags, "val_cache", &fit.val_cache);
+    AddSharedFlag(flags, "out", &out);
+    AddSharedFlag(flags, "seed", &fit.fit.seed);
+    AddRepresentationFlag(flags, &fit.fit);
+    AddHiddenFlag(flags, &fit.fit);
+    flags->Add("solvers", &solvers,
+               "Comma-separated variants: ceres_lbfgs, ceres_lm, adam, sgd, "
+               "and the other Ceres line-search directions ceres_ncg "
+               "(nonlinear conjugate gradient), ceres_bfgs (dense BFGS, small "
+               "heads only), ceres_steepest");
+    flags->Add("fit_args", &fit_args,
+               "Extra flags for every `posereg fit` run, separated by spaces; "
+               "quote a value with a space as in a shell (e.g. "
+               "\"--stage2_epochs=20 --schedule='step:5:0.5'\"); they are "
+               "checked as fit's flags before any run");
+    flags->Add("max_bfgs_parameters", &max_bfgs_parameters,
+               "Skip ceres_bfgs when the head has more parameters (dense BFGS "
+               "keeps a p x p matrix)");
+  }
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
+struct Variant {
+  std::string name;
+  train::Solver solver = train::Solver::kCeresLbfgs;
+  std::string line_search = "lbfgs";
+};
+
+// A fit solver by its name, or ceres_<direction> for ceres_lbfgs with
+// another line-search direction (both names parsed by src/train).
 bool ParseVariant(const std::string& name, Variant* variant) {
   variant->name = name;
-  if (name == "ceres_lbfgs" || name == "ceres_lm" || name == "adam" ||
-      name == "sgd") {
-    variant->fit_flags = {"--solver=" + name};
-  } else if (name == "ceres_ncg" || name == "ceres_bfgs" ||
-             name == "ceres_steepest") {
-    variant->fit_flags = {"--solver=ceres_lbfgs",
-                          "--line_search=" + name.substr(6)};
-  } else {
-    return false;
+  ceres::LineSearchDirectionType direction;
+  const std::string prefix = "ceres_";
+  if (train::ParseSolver(name, &variant->solver)) return true;
+  if (name.rfind(prefix, 0) == 0 &&
+      train::ParseLineSearchDirection(name.substr(prefix.size()), &direction)) {
+    variant->solver = train::Solver::kCeresLbfgs;
+    variant->line_search = name.substr(prefix.size());
+    return true;
   }
-  return true;
+  return false;
 }
 
 std::vector<std::string> Split(const std::string& text, char separator) {
@@ -105,21 +126,10 @@ void EvaluateHeads(const std::string& heads_path,
     const train::ClassData data =
         train::GatherClass(val, static_cast<int32_t>(c));
     if (data.data.num_samples == 0) continue;
-    const auto predicted =
-        train::PredictRotations(heads.heads[c].get(), heads.representation,
-                                data.data.features, data.data.num_samples);
-    std::vector<double> errors(predicted.size());
-    for (size_t i = 0; i < predicted.size(); ++i) {
-      errors[i] =
-          so3::RadToDeg(so3::GeodesicDistance(predicted[i], data.rotations[i]));
-    }
-    std::sort(errors.begin(), errors.end());
-    const size_t n = errors.size();
-    sum_mederr +=
-        n % 2 ? errors[n / 2] : 0.5 * (errors[n / 2 - 1] + errors[n / 2]);
-    sum_acc += std::count_if(errors.begin(), errors.end(),
-                             [](double e) { return e <= 30.0; }) /
-               static_cast<double>(n);
+    const eval::CategoryMetrics metrics =
+        train::EvaluateHead(heads.heads[c].get(), heads.representation, data);
+    sum_mederr += metrics.median_error_deg;
+    sum_acc += metrics.accuracy;
     ++classes;
   }
   if (classes == 0)
@@ -133,181 +143,202 @@ bool WriteText(const std::string& path, const std::string& text,
   return util::WriteFileAtomically(path, text, error);
 }
 
-int RunCompare(int argc, char** argv) {
-  ParseCommandFlags("compare", &argc, &argv);
-  if (FLAGS_cache.empty())
-    return Fail("compare: --cache is required (training feature cache)");
-  if (FLAGS_val_cache.empty()) {
-    return Fail(
-        "compare: --val_cache is required (the curves are validation MedErr)");
-  }
-  if (FLAGS_out.empty())
-    return Fail("compare: --out is required (output directory)");
+// The flags, checked: the variants to run and the options of every fit.
+struct CompareSetup {
   std::vector<Variant> variants;
-  for (const std::string& name : Split(FLAGS_solvers, ',')) {
+  FitCommandOptions fit;
+  std::string out;
+  int64_t max_bfgs_parameters = 0;
+};
+
+std::optional<std::string> CheckCompareFlags(const CompareCommandOptions& o,
+                                             CompareSetup* setup) {
+  if (o.fit.cache.empty())
+    return "--cache is required (training feature cache)";
+  if (o.fit.val_cache.empty())
+    return "--val_cache is required (the curves are validation MedErr)";
+  if (o.out.empty()) return "--out is required (output directory)";
+  for (const std::string& name : Split(o.solvers, ',')) {
     Variant v;
     if (!ParseVariant(name, &v)) {
-      return Fail("compare: --solvers: unknown variant '" + name +
-                  "' (ceres_lbfgs, ceres_lm, adam, sgd, ceres_ncg, ceres_bfgs, "
-                  "ceres_steepest)");
+      return "--solvers: unknown variant '" + name +
+             "' (ceres_lbfgs, ceres_lm, adam, sgd, ceres_ncg, ceres_bfgs, "
+             "ceres_steepest)";
     }
-    variants.push_back(v);
+    setup->variants.push_back(v);
   }
-  if (variants.empty()) return Fail("compare: --solvers is empty");
-  const std::vector<std::string> extra = Split(FLAGS_fit_args, ' ');
-  for (const std::string& arg : extra) {
-    for (const char* owned :
-         {"--solver=", "--line_search=", "--out=", "--log_csv=",
-          "--checkpoint_dir=", "--cache=", "--val_cache="}) {
-      if (arg.rfind(owned, 0) == 0) {
-        return Fail("compare: --fit_args may not set " + std::string(owned) +
-                    " (compare sets it for every run)");
-      }
+  if (setup->variants.empty()) return "--solvers is empty";
+  // --fit_args are fit's own flags, parsed by fit's table onto the options
+  // compare's flags have set.
+  std::vector<std::string> words;
+  std::string error;
+  if (!util::SplitShellWords(o.fit_args, &words, &error))
+    return "--fit_args: " + error;
+  words.insert(words.begin(), "fit");
+  std::vector<char*> argv;
+  for (std::string& word : words) argv.push_back(word.data());
+  setup->fit = o.fit;
+  FlagTable fit_flags;
+  setup->fit.AddFlags(&fit_flags);
+  if (!fit_flags.Parse(static_cast<int>(argv.size()), argv.data(), nullptr,
+                       &error)) {
+    return "--fit_args: " + error;
+  }
+  for (const char* owned : {"solver", "line_search", "out", "log_csv",
+                            "checkpoint_dir", "cache", "val_cache"}) {
+    if (fit_flags.Given(owned)) {
+      return "--fit_args may not set --" + std::string(owned) +
+             "= (compare sets it for every run)";
     }
   }
+  setup->out = o.out;
+  setup->max_bfgs_parameters = o.max_bfgs_parameters;
+  return std::nullopt;
+}
+
+// Parameter count of the head every variant fits (for the dense-BFGS
+// guard).
+int64_t HeadParameterCount(const train::FitOptions& fit, int64_t feature_dim) {
+  return train::MakeHead(fit, feature_dim, 1)->num_parameters();
+}
+
+// Runs one variant's `posereg fit` in a fresh <out>/<variant>/ (compare
+// measures time, so it never resumes), adds its log rows to *all_rows and
+// returns its summary (status "ok", "skipped: ..." or "failed: ...").
+train::SolverSummary RunVariant(const Variant& v, const CompareSetup& setup,
+                                int64_t head_parameters,
+                                const features::FeatureCache& val,
+                                util::CsvTable* all_rows) {
+  train::SolverSummary s;
+  s.name = v.name;
+  if (v.name == "ceres_bfgs" && head_parameters > setup.max_bfgs_parameters) {
+    s.status = "skipped: the head has " + std::to_string(head_parameters) +
+               " parameters (> --max_bfgs_parameters=" +
+               std::to_string(setup.max_bfgs_parameters) + ")";
+    std::cout << s.status << std::endl;
+    return s;
+  }
+  const std::string dir = setup.out + "/" + v.name;
+  std::filesystem::remove_all(dir);
+  std::string error;
+  if (!util::MakeDirectories(dir, &error)) throw std::runtime_error(error);
+  FitCommandOptions fit = setup.fit;
+  fit.out = dir + "/heads.h5";
+  fit.fit.log_csv = dir + "/log.csv";
+  fit.fit.checkpoint_dir = dir + "/ckpt";
+  fit.fit.log_every = 1;
+  fit.fit.solver = v.solver;
+  fit.fit.line_search_direction = v.line_search;
+  const std::vector<std::string> args = fit.ToArgs();
+  std::cout << "running `posereg fit`" << std::flush;
+  const int status = RunSubcommand(args, dir + "/fit.log", &s.peak_memory_mb);
+  if (status != 0) {
+    s.status = "failed: fit exited with " + std::to_string(status) + " (see " +
+               dir + "/fit.log)";
+    std::cout << "\n  " << s.status << "\n" << LastLines(dir + "/fit.log", 5);
+    return s;
+  }
+  const std::vector<train::IterationRecord> records =
+      train::ReadFitLog(dir + "/log.csv");
+  s.curve = train::MeanValidationCurve(records);
+  if (!s.curve.mederr_deg.empty())
+    s.start_mederr_deg = s.curve.mederr_deg.front();
+  // Per class, the last row carries its training time and evaluations.
+  std::map<std::string, const train::IterationRecord*> last;
+  for (const train::IterationRecord& r : records) {
+    last[r.class_name] = &r;
+    std::vector<std::string> fields = train::FitLogFields(r);
+    fields.insert(fields.begin(), v.name);
+    all_rows->AddRow(fields);
+  }
+  for (const auto& [name, r] : last) {
+    s.seconds += r->wall_seconds;
+    s.gradient_evaluations += r->gradient_evaluations;
+  }
+  EvaluateHeads(dir + "/heads.h5", val, &s);
+  std::printf(", %.2f s, final MedErr %.2f deg, Acc@pi/6 %.3f, peak %.0f MB\n",
+              s.seconds, s.final_mederr_deg, s.final_acc_pi6, s.peak_memory_mb);
+  std::fflush(stdout);
+  return s;
+}
+
+// curves.png: every finished variant's mean validation MedErr against time.
+bool DrawCurves(const std::vector<train::SolverSummary>& summaries,
+                const std::string& path, std::string* error) {
+  std::vector<eval::LineSeries> series;
+  for (const train::SolverSummary& s : summaries) {
+    if (s.status != "ok") continue;
+    eval::LineSeries line;
+    line.name = s.name;
+    // Log axes: the initial head at t = 0 is drawn at the first logged
+    // time instead (its value holds until then).
+    for (size_t i = 0; i < s.curve.seconds.size(); ++i) {
+      const double t =
+          s.curve.seconds[i] > 0
+              ? s.curve.seconds[i]
+              : (s.curve.seconds.size() > 1 ? s.curve.seconds[1] / 2 : 1e-3);
+      line.Add(t, s.curve.mederr_deg[i]);
+    }
+    series.push_back(line);
+  }
+  eval::LineChartOptions chart;
+  chart.title =
+      "Validation MedErr (mean over categories) vs training time per head";
+  chart.x_label = "training wall time per head (s, log)";
+  chart.y_label = "MedErr (deg, log)";
+  std::vector<unsigned char> png;
+  return eval::EncodeLineChartPng(series, chart, &png, error) &&
+         util::WriteFileAtomically(path, std::string(png.begin(), png.end()),
+                                   error);
+}
+
+int RunCompare(int argc, char** argv) {
+  CompareCommandOptions options;
+  ParseCommandOptions("compare", argc, argv, &options);
+  CompareSetup setup;
+  if (const auto problem = CheckCompareFlags(options, &setup))
+    return Fail("compare: " + *problem);
   try {
     const features::FeatureCache val =
-        features::ReadFeatureCache(FLAGS_val_cache);
+        features::ReadFeatureCache(setup.fit.val_cache);
     const features::CacheMetadata train_meta =
-        features::ReadCacheMetadata(FLAGS_cache);
+        features::ReadCacheMetadata(setup.fit.cache);
     if (train_meta.feature_dim != val.metadata.feature_dim) {
-      return Fail("compare: " + FLAGS_val_cache + " has feature dimension " +
-                  std::to_string(val.metadata.feature_dim) + ", " +
-                  FLAGS_cache + " " + std::to_string(train_meta.feature_dim));
-    }
-    // Parameter count of one head, for the dense-BFGS guard.
-    train::FitOptions head_options;
-    head_options.representation =
-        FLAGS_representation == "quaternion"
-            ? cost_functions::RotationParam::kQuaternion
-            : cost_functions::RotationParam::kAxisAngle;
-    head_options.hidden.clear();
-    if (FLAGS_hidden != "none") {
-      for (const std::string& h : Split(FLAGS_hidden, ',')) {
-        head_options.hidden.push_back(std::atoi(h.c_str()));
-      }
-    }
-    for (int h : head_options.hidden) {
-      if (h <= 0)
-        return Fail("compare: --hidden: '" + FLAGS_hidden +
-                    "' is not a size list");
+      return Fail(
+          "compare: " + setup.fit.val_cache + " has feature dimension " +
+          std::to_string(val.metadata.feature_dim) + ", " + setup.fit.cache +
+          " " + std::to_string(train_meta.feature_dim));
     }
     const int64_t head_parameters =
-        train::MakeHead(head_options, train_meta.feature_dim, 1)
-            ->num_parameters();
-
+        HeadParameterCount(setup.fit.fit, train_meta.feature_dim);
     std::string error;
-    if (!util::MakeDirectories(FLAGS_out, &error))
+    if (!util::MakeDirectories(setup.out, &error))
       return Fail("compare: " + error);
     std::vector<train::SolverSummary> summaries;
     std::vector<std::string> iteration_columns = train::FitLogColumns();
     iteration_columns.insert(iteration_columns.begin(), "variant");
     util::CsvTable all_rows(iteration_columns);
-    for (size_t k = 0; k < variants.size(); ++k) {
-      const Variant& v = variants[k];
-      train::SolverSummary s;
-      s.name = v.name;
-      std::cout << "[" << k + 1 << "/" << variants.size() << "] " << v.name
-                << ": ";
-      if (v.name == "ceres_bfgs" &&
-          head_parameters > FLAGS_max_bfgs_parameters) {
-        s.status = "skipped: the head has " + std::to_string(head_parameters) +
-                   " parameters (> --max_bfgs_parameters=" +
-                   std::to_string(FLAGS_max_bfgs_parameters) + ")";
-        std::cout << s.status << std::endl;
-        summaries.push_back(s);
-        continue;
+    for (size_t k = 0; k < setup.variants.size(); ++k) {
+      std::cout << "[" << k + 1 << "/" << setup.variants.size() << "] "
+                << setup.variants[k].name << ": ";
+      summaries.push_back(RunVariant(setup.variants[k], setup, head_parameters,
+                                     val, &all_rows));
+      if (StopRequested()) {
+        std::cerr << "\nposereg compare: stopped" << std::endl;
+        return 128 + StopSignal();
       }
-      // A fresh directory: compare measures time, so it never resumes.
-      const std::string dir = FLAGS_out + "/" + v.name;
-      std::filesystem::remove_all(dir);
-      if (!util::MakeDirectories(dir, &error)) return Fail("compare: " + error);
-      std::vector<std::string> args = {
-          "--cache=" + FLAGS_cache,
-          "--val_cache=" + FLAGS_val_cache,
-          "--out=" + dir + "/heads.h5",
-          "--log_csv=" + dir + "/log.csv",
-          "--checkpoint_dir=" + dir + "/ckpt",
-          "--representation=" + FLAGS_representation,
-          "--hidden=" + FLAGS_hidden,
-          "--seed=" + std::to_string(FLAGS_seed),
-          "--log_every=1"};
-      args.insert(args.end(), v.fit_flags.begin(), v.fit_flags.end());
-      args.insert(args.end(), extra.begin(), extra.end());
-      std::cout << "running `posereg fit`" << std::flush;
-      args.insert(args.begin(), "fit");
-      const int status =
-          RunSubcommand(args, dir + "/fit.log", &s.peak_memory_mb);
-      if (status != 0) {
-        s.status = "failed: fit exited with " + std::to_string(status) +
-                   " (see " + dir + "/fit.log)";
-        std::cout << "\n  " << s.status << "\n"
-                  << LastLines(dir + "/fit.log", 5);
-        summaries.push_back(s);
-        continue;
-      }
-      const std::vector<train::IterationRecord> records =
-          train::ReadFitLog(dir + "/log.csv");
-      s.curve = train::MeanValidationCurve(records);
-      if (!s.curve.mederr_deg.empty())
-        s.start_mederr_deg = s.curve.mederr_deg.front();
-      // Per class, the last row carries its training time and evaluations.
-      std::map<std::string, const train::IterationRecord*> last;
-      for (const train::IterationRecord& r : records) {
-        last[r.class_name] = &r;
-        std::vector<std::string> fields = train::FitLogFields(r);
-        fields.insert(fields.begin(), v.name);
-        all_rows.AddRow(fields);
-      }
-      for (const auto& [name, r] : last) {
-        s.seconds += r->wall_seconds;
-        s.gradient_evaluations += r->gradient_evaluations;
-      }
-      EvaluateHeads(dir + "/heads.h5", val, &s);
-      std::printf(
-          ", %.2f s, final MedErr %.2f deg, Acc@pi/6 %.3f, peak %.0f MB\n",
-          s.seconds, s.final_mederr_deg, s.final_acc_pi6, s.peak_memory_mb);
-      std::fflush(stdout);
-      summaries.push_back(s);
     }
     train::FillTimeToBest(&summaries);
-    std::vector<eval::LineSeries> series;
-    for (const train::SolverSummary& s : summaries) {
-      if (s.status != "ok") continue;
-      eval::LineSeries line;
-      line.name = s.name;
-      // Log axes: the initial head at t = 0 is drawn at the first logged
-      // time instead (its value holds until then).
-      for (size_t i = 0; i < s.curve.seconds.size(); ++i) {
-        const double t =
-            s.curve.seconds[i] > 0
-                ? s.curve.seconds[i]
-                : (s.curve.seconds.size() > 1 ? s.curve.seconds[1] / 2 : 1e-3);
-        line.Add(t, s.curve.mederr_deg[i]);
-      }
-      series.push_back(line);
-    }
-    eval::LineChartOptions chart;
-    chart.title =
-        "Validation MedErr (mean over categories) vs training time per head";
-    chart.x_label = "training wall time per head (s, log)";
-    chart.y_label = "MedErr (deg, log)";
-    std::vector<unsigned char> png;
-    if (!eval::EncodeLineChartPng(series, chart, &png, &error) ||
-        !util::WriteFileAtomically(FLAGS_out + "/curves.png",
-                                   std::string(png.begin(), png.end()),
-                                   &error) ||
-        !WriteText(FLAGS_out + "/iterations.csv", all_rows.text(), &error)) {
-      return Fail("compare: " + error);
-    }
     const std::string markdown = train::ComparisonMarkdown(summaries);
-    if (!WriteText(FLAGS_out + "/comparison.md", markdown, &error) ||
-        !WriteText(FLAGS_out + "/comparison.csv",
+    if (!DrawCurves(summaries, setup.out + "/curves.png", &error) ||
+        !WriteText(setup.out + "/iterations.csv", all_rows.text(), &error) ||
+        !WriteText(setup.out + "/comparison.md", markdown, &error) ||
+        !WriteText(setup.out + "/comparison.csv",
                    train::ComparisonCsv(summaries), &error)) {
       return Fail("compare: " + error);
     }
     std::cout << "\n"
-              << markdown << "\nWrote " << FLAGS_out
+              << markdown << "\nWrote " << setup.out
               << "/{comparison.md,comparison.csv,iterations.csv,curves.png}"
               << std::endl;
     bool any_ok = false;
@@ -327,7 +358,5 @@ POSEREG_COMMAND(
     "[--solvers=ceres_lbfgs,ceres_lm,adam,sgd,ceres_ncg,ceres_bfgs] "
     "[--fit_args=\"--stage2_epochs=20\"]",
     RunCompare);
-POSEREG_SHARED_FLAGS("compare", "cache", "val_cache", "out", "seed",
-                     "representation", "hidden");
 
 }  // namespace posereg::apps

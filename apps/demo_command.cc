@@ -21,8 +21,6 @@
 // Every choice (iterations, the kept iterate and epoch) is made on the
 // validation split; the test set is used once, for the table.
 // Every step resumes: rerunning the demo after an interruption continues.
-#include <gflags/gflags.h>
-
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -30,8 +28,13 @@
 #include <string>
 #include <vector>
 
+#include "apps/cache_command.h"
 #include "apps/command.h"
+#include "apps/finetune_command.h"
+#include "apps/fit_command.h"
+#include "apps/render_command.h"
 #include "apps/shared_flags.h"
+#include "apps/stop_signal.h"
 #include "apps/subprocess.h"
 #include "src/eval/results_writer.h"
 #include "src/eval/tables.h"
@@ -41,17 +44,30 @@
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 
-DECLARE_bool(quiet);  // common flag (apps/command.cc)
-DEFINE_bool(
-    tiny, false,
-    "A scaled-down demo (3 categories, few images and iterations) for tests");
-DEFINE_string(
-    test_poses, "",
-    "Test poses CSV (default: ../shared/data/pascal3d/voc12val_easy_poses.csv "
-    "when present, else real-like sampled poses)");
-
 namespace posereg::apps {
 namespace {
+
+struct DemoCommandOptions {
+  std::string out;
+  std::string model;
+  uint64_t seed = 1;
+  bool tiny = false;
+  std::string test_poses;
+
+  void AddFlags(FlagTable* flags) {
+    AddSharedFlag(flags, "out", &out);
+    AddSharedFlag(flags, "model", &model);
+    AddSharedFlag(flags, "seed", &seed);
+    flags->Add("tiny", &tiny,
+               "A scaled-down demo (3 categories, few images and iterations) "
+               "for tests");
+    flags->Add("test_poses", &test_poses,
+               "Test poses CSV (default: "
+               "../shared/data/pascal3d/voc12val_easy_poses.csv when present, "
+               "else real-like sampled poses)");
+  }
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
+};
 
 using Clock = std::chrono::steady_clock;
 
@@ -90,25 +106,88 @@ struct Scale {
 };
 
 int RunDemo(int argc, char** argv) {
-  ParseCommandFlags("demo", &argc, &argv);
+  DemoCommandOptions demo;
+  ParseCommandOptions("demo", argc, argv, &demo);
   const Clock::time_point start = Clock::now();
-  const std::string out = FLAGS_out.empty() ? "posereg_demo" : FLAGS_out;
-  const std::string model = FLAGS_model.empty() ? DefaultModel() : FLAGS_model;
+  const std::string out = demo.out.empty() ? "posereg_demo" : demo.out;
+  const std::string model = demo.model.empty() ? DefaultModel() : demo.model;
   if (!util::FileExists(model)) {
     return Fail("demo: model " + model +
                 " not found (the default network ships in data/models/; see "
                 "data/models/README.md, or give --model=)");
   }
   const Scale scale =
-      FLAGS_tiny ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 1}
-                 : Scale{"all", 240, 80, 80, 60, "256,64", 50, 150, 2};
-  std::string pose_list = FLAGS_test_poses;
-  if (pose_list.empty() && !FLAGS_tiny) pose_list = DefaultPoseList();
+      demo.tiny ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 1}
+                : Scale{"all", 240, 80, 80, 60, "256,64", 50, 150, 2};
+  std::string pose_list = demo.test_poses;
+  if (pose_list.empty() && !demo.tiny) pose_list = DefaultPoseList();
   std::string error;
   if (!util::MakeDirectories(out, &error)) return Fail("demo: " + error);
   const std::string data = out + "/data";
-  const std::string seed = "--seed=" + std::to_string(FLAGS_seed);
-  const std::string quiet = FLAGS_quiet ? "--quiet" : "--quiet=false";
+  // Every step is a command's options struct, run as a child (ToArgs).
+  auto render = [&](int per_class, const std::string& sampler,
+                    const std::string& split, const std::string& source,
+                    uint64_t seed) {
+    RenderCommandOptions o;
+    o.out = data;
+    o.classes = scale.classes;
+    o.images_per_class = per_class;
+    o.sampler = sampler;
+    o.size = 128;
+    o.split = split;
+    o.source = source;
+    o.seed = seed;
+    return o;
+  };
+  RenderCommandOptions render_test =
+      render(scale.test_per_class, "real", "val", "pascal", /*seed=*/3);
+  if (!pose_list.empty()) {
+    render_test.pose_list = pose_list;
+    render_test.images_per_class = RenderCommandOptions().images_per_class;
+  }
+  auto cache = [&](const std::string& split, const std::string& filter,
+                   const std::string& model_path, const std::string& augment,
+                   const std::string& file) {
+    CacheCommandOptions o;
+    o.dataset = data;
+    o.split = split;
+    o.filter = filter;
+    o.model = model_path;
+    o.layer = "fc6";
+    o.augment = augment;
+    o.out = out + "/" + file;
+    return o;
+  };
+  FitCommandOptions fit_ceres;
+  fit_ceres.cache = out + "/train_fc6.h5";
+  fit_ceres.val_cache = out + "/val_fc6.h5";
+  fit_ceres.out = out + "/heads.h5";
+  fit_ceres.fit.solver = train::Solver::kCeresLbfgs;
+  if (!train::ParseHiddenSizes(scale.hidden, &fit_ceres.fit.hidden, &error))
+    return Fail("demo: hidden: " + error);
+  fit_ceres.fit.weight_decay = 0.1;
+  fit_ceres.fit.weight_decay_candidates = {0.1, 1, 10};
+  fit_ceres.fit.stage1_iterations = scale.stage1_iterations;
+  fit_ceres.fit.stage2_iterations = scale.stage2_iterations;
+  fit_ceres.fit.log_every = 5;
+  fit_ceres.fit.seed = demo.seed;
+  FitCommandOptions fit_adam;
+  fit_adam.cache = fit_ceres.cache;
+  fit_adam.val_cache = fit_ceres.val_cache;
+  fit_adam.out = out + "/heads_adam.h5";
+  fit_adam.fit.solver = train::Solver::kAdam;
+  fit_adam.fit.hidden = fit_ceres.fit.hidden;
+  fit_adam.fit.log_every = 1;
+  fit_adam.fit.seed = demo.seed;
+  FinetuneCommandOptions finetune;
+  finetune.finetune.dataset = data;
+  finetune.finetune.split = "imagenet_train+synthetic_train";
+  finetune.finetune.model = model;
+  finetune.finetune.heads = out + "/heads.h5";
+  finetune.finetune.out_dir = out + "/finetuned";
+  finetune.finetune.epochs = scale.finetune_epochs;
+  finetune.finetune.val_split = "imagenet_val";
+  finetune.finetune.seed = demo.seed;
 
   struct Step {
     std::string title;
@@ -116,79 +195,52 @@ int RunDemo(int argc, char** argv) {
   };
   std::vector<Step> steps = {
       {"render training images (real-like poses)",
-       {"render", "--out=" + data, "--classes=" + scale.classes,
-        "--images_per_class=" + std::to_string(scale.train_per_class),
-        "--sampler=real", "--size=128", "--split=train", "--source=imagenet",
-        "--seed=1", quiet}},
+       render(scale.train_per_class, "real", "train", "imagenet", 1).ToArgs()},
       {"render a uniformly sampled set",
-       {"render", "--out=" + data, "--classes=" + scale.classes,
-        "--images_per_class=" + std::to_string(scale.uniform_per_class),
-        "--sampler=uniform", "--size=128", "--split=train",
-        "--source=synthetic", "--seed=2", quiet}},
+       render(scale.uniform_per_class, "uniform", "train", "synthetic", 2)
+           .ToArgs()},
       {"render a validation set (real-like poses, other objects)",
-       {"render", "--out=" + data, "--classes=" + scale.classes,
-        "--images_per_class=" + std::to_string(scale.val_per_class),
-        "--sampler=real", "--size=128", "--split=val", "--source=imagenet",
-        "--seed=4", quiet}},
+       render(scale.val_per_class, "real", "val", "imagenet", 4).ToArgs()},
       {pose_list.empty()
            ? "render the test set (real-like poses)"
            : "render the test set at the PASCAL3D+ val poses of " + pose_list,
-       pose_list.empty()
-           ? std::vector<std::string>{"render", "--out=" + data,
-                                      "--classes=" + scale.classes,
-                                      "--images_per_class=" +
-                                          std::to_string(scale.test_per_class),
-                                      "--sampler=real", "--size=128",
-                                      "--split=val", "--source=pascal",
-                                      "--seed=3", quiet}
-           : std::vector<std::string>{"render", "--out=" + data,
-                                      "--classes=" + scale.classes,
-                                      "--pose_list=" + pose_list, "--size=128",
-                                      "--split=val", "--source=pascal",
-                                      "--seed=3", quiet}},
+       render_test.ToArgs()},
       {"cache training features (fc6, flip augmentation)",
-       {"cache", "--dataset=" + data, "--split=imagenet_train+synthetic_train",
-        "--model=" + model, "--layer=fc6", "--augment=flip",
-        "--out=" + out + "/train_fc6.h5", quiet}},
+       cache("imagenet_train+synthetic_train", "viewpoint", model, "flip",
+             "train_fc6.h5")
+           .ToArgs()},
       {"cache validation features",
-       {"cache", "--dataset=" + data, "--split=imagenet_val",
-        "--model=" + model, "--layer=fc6", "--augment=none",
-        "--out=" + out + "/val_fc6.h5", quiet}},
+       cache("imagenet_val", "viewpoint", model, "none", "val_fc6.h5")
+           .ToArgs()},
       {"cache test features",
-       {"cache", "--dataset=" + data, "--split=pascal_val", "--filter=vk",
-        "--model=" + model, "--layer=fc6", "--augment=flip",
-        "--out=" + out + "/test_fc6.h5", quiet}},
+       cache("pascal_val", "vk", model, "flip", "test_fc6.h5").ToArgs()},
       {"fit one head per category (ceres_lbfgs, MSE warm start then geodesic)",
-       {"fit", "--cache=" + out + "/train_fc6.h5",
-        "--val_cache=" + out + "/val_fc6.h5", "--solver=ceres_lbfgs",
-        "--hidden=" + scale.hidden, "--weight_decay=0.1,1,10",
-        "--stage1_iterations=" + std::to_string(scale.stage1_iterations),
-        "--stage2_iterations=" + std::to_string(scale.stage2_iterations),
-        "--log_every=5", "--out=" + out + "/heads.h5", seed, quiet}},
+       fit_ceres.ToArgs()},
       // The paper's first-order solver on the same cache, for comparison:
       // on this small training set its mini-batch noise generalises better
       // than a full-batch Ceres solve (docs/solvers.md).
-      {"fit the same heads with Adam, for comparison",
-       {"fit", "--cache=" + out + "/train_fc6.h5",
-        "--val_cache=" + out + "/val_fc6.h5", "--solver=adam",
-        "--hidden=" + scale.hidden, "--log_every=1",
-        "--out=" + out + "/heads_adam.h5", seed, quiet}},
-      {"fine-tune features and heads end to end (SGD)",
-       {"finetune", "--dataset=" + data,
-        "--split=imagenet_train+synthetic_train", "--model=" + model,
-        "--heads=" + out + "/heads.h5", "--out=" + out + "/finetuned",
-        "--finetune_epochs=" + std::to_string(scale.finetune_epochs),
-        "--finetune_val_split=imagenet_val", seed, quiet}},
+      {"fit the same heads with Adam, for comparison", fit_adam.ToArgs()},
+      {"fine-tune features and heads end to end (SGD)", finetune.ToArgs()},
       {"cache test features with the fine-tuned network",
-       {"cache", "--dataset=" + data, "--split=pascal_val", "--filter=vk",
-        "--model=" + out + "/finetuned/model.h5", "--layer=fc6",
-        "--augment=flip", "--out=" + out + "/test_fc6_finetuned.h5", quiet}},
+       cache("pascal_val", "vk", out + "/finetuned/model.h5", "flip",
+             "test_fc6_finetuned.h5")
+           .ToArgs()},
   };
+  for (Step& step : steps) {
+    const std::vector<std::string> common = Common().ToArgs();
+    step.args.insert(step.args.end(), common.begin(), common.end());
+  }
   for (size_t k = 0; k < steps.size(); ++k) {
     const Clock::time_point step_start = Clock::now();
     std::cout << "\n[demo " << k + 1 << "/" << steps.size() + 1 << "] "
               << steps[k].title << std::endl;
     const int status = RunSubcommand(steps[k].args, "");
+    if (StopRequested()) {
+      std::cerr << "posereg demo: stopped in step " << k + 1
+                << "; rerun `posereg demo` with the same flags to resume"
+                << std::endl;
+      return 128 + StopSignal();
+    }
     if (status != 0) {
       std::string command = "posereg";
       for (const std::string& a : steps[k].args) command += " " + a;
@@ -217,22 +269,15 @@ int RunDemo(int argc, char** argv) {
     if (pairs.empty() || pairs.size() != pairs_ft.size()) {
       return Fail("demo: the test caches have no (or different) mirror pairs");
     }
-    auto direct = [&](const auto& all,
-                      const std::vector<train::MirrorPair>& p) {
-      std::decay_t<decltype(all)> out_rows(p.size());
-      for (size_t k = 0; k < p.size(); ++k) out_rows[k] = all[p[k].direct];
-      return out_rows;
-    };
-    const auto truth =
-        direct(train::CacheGroundTruth(test, out + "/test_fc6.h5"), pairs);
+    const auto truth = train::DirectRows(
+        train::CacheGroundTruth(test, out + "/test_fc6.h5"), pairs);
     const train::HeadSet fitted = train::LoadHeads(out + "/heads.h5");
     const train::HeadSet adam = train::LoadHeads(out + "/heads_adam.h5");
     // The validation split, on which every choice was made, first.
     {
       const features::FeatureCache val =
           features::ReadFeatureCache(out + "/val_fc6.h5");
-      const auto val_truth =
-          train::CacheGroundTruth(val, out + "/val_fc6.h5");
+      const auto val_truth = train::CacheGroundTruth(val, out + "/val_fc6.h5");
       const std::vector<
           std::pair<std::string, std::vector<eval::PosePrediction>>>
           val_runs = {
@@ -270,21 +315,17 @@ int RunDemo(int argc, char** argv) {
     const auto ft_all =
         train::PredictCacheWithHeads(finetuned, out + "/finetuned/heads.h5",
                                      test_ft, "test (fine-tuned features)");
-    std::vector<eval::PosePrediction> ft_tta = direct(ft_all, pairs_ft);
-    for (size_t k = 0; k < pairs_ft.size(); ++k) {
-      ft_tta[k].rotation =
-          train::FuseWithMirror(ft_all[pairs_ft[k].direct].rotation,
-                                ft_all[pairs_ft[k].mirrored].rotation);
-    }
+    const std::vector<eval::PosePrediction> ft_tta =
+        train::FuseMirrorPredictions(ft_all, pairs_ft);
     const std::vector<std::pair<std::string, std::vector<eval::PosePrediction>>>
         runs = {
             {"category mean rotation",
-             direct(train::PredictCategoryMeanRotation(train, test,
-                                                       out + "/train_fc6.h5"),
-                    pairs)},
-            {"fc6 + ceres_lbfgs heads", direct(fitted_all, pairs)},
-            {"fc6 + adam heads", direct(adam_all, pairs)},
-            {"fine-tuned", direct(ft_all, pairs_ft)},
+             train::DirectRows(train::PredictCategoryMeanRotation(
+                                   train, test, out + "/train_fc6.h5"),
+                               pairs)},
+            {"fc6 + ceres_lbfgs heads", train::DirectRows(fitted_all, pairs)},
+            {"fc6 + adam heads", train::DirectRows(adam_all, pairs)},
+            {"fine-tuned", train::DirectRows(ft_all, pairs_ft)},
             {"fine-tuned + flip TTA", ft_tta},
         };
     std::vector<eval::NamedReport> reports;
@@ -325,6 +366,5 @@ POSEREG_COMMAND(5, "demo",
                 "fit, fine-tune, "
                 "evaluate",
                 "posereg demo [--out=posereg_demo] [--tiny]", RunDemo);
-POSEREG_SHARED_FLAGS("demo", "out", "model", "seed");
 
 }  // namespace posereg::apps

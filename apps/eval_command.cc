@@ -13,8 +13,6 @@
 // prediction is fused with its mirror image's (src/train/flip_tta.h) and
 // only the un-flipped samples are evaluated. --heads selects the head mode
 // and refuses --predictions and --ground_truth.
-#include <gflags/gflags.h>
-
 #include <iostream>
 #include <optional>
 #include <set>
@@ -33,27 +31,44 @@
 #include "src/train/flip_tta.h"
 #include "src/train/head_fitter.h"
 
-DEFINE_string(predictions, "",
-              "Comma-separated prediction CSVs, one per run (columns "
-              "sample_id,class and azimuth,elevation,theta in degrees or "
-              "r11..r33)");
-DEFINE_string(ground_truth, "",
-              "Ground-truth CSV in the same format as the predictions");
-DEFINE_string(names, "",
-              "Comma-separated run names for the table rows (default: the "
-              "prediction file names without directory and extension)");
-DEFINE_string(tta, "none",
-              "Test-time augmentation with --heads: none, or flip (fuse each "
-              "sample's prediction with its mirror image's, mapped back "
-              "through R(-az, el, -theta), by rotation averaging; needs a "
-              "cache made with --augment=flip; evaluates the un-flipped "
-              "samples)");
-// --out (shared_flags.h): output directory for results.md, results.csv,
-// results.json and medErr.png (created if needed).
-POSEREG_SHARED_FLAGS("eval", "out", "heads", "cache");
-
 namespace posereg::apps {
 namespace {
+
+// --out: the output directory for results.md, results.csv, results.json and
+// medErr.png (created if needed).
+struct EvalCommandOptions {
+  std::string out;
+  std::string heads;
+  std::string cache;
+  std::string predictions;
+  std::string ground_truth;
+  std::string names;
+  std::string tta = "none";
+
+  void AddFlags(FlagTable* flags);
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
+};
+
+void EvalCommandOptions::AddFlags(FlagTable* flags) {
+  AddSharedFlag(flags, "out", &out);
+  AddSharedFlag(flags, "heads", &heads);
+  AddSharedFlag(flags, "cache", &cache);
+  flags->Add("predictions", &predictions,
+             "Comma-separated prediction CSVs, one per run (columns "
+             "sample_id,class and azimuth,elevation,theta in degrees or "
+             "r11..r33)");
+  flags->Add("ground_truth", &ground_truth,
+             "Ground-truth CSV in the same format as the predictions");
+  flags->Add("names", &names,
+             "Comma-separated run names for the table rows (default: the "
+             "prediction file names without directory and extension)");
+  flags->Add("tta", &tta,
+             "Test-time augmentation with --heads: none, or flip (fuse each "
+             "sample's prediction with its mirror image's, mapped back "
+             "through R(-az, el, -theta), by rotation averaging; needs a "
+             "cache made with --augment=flip; evaluates the un-flipped "
+             "samples)");
+}
 
 std::vector<std::string> SplitList(const std::string& list) {
   std::vector<std::string> items;
@@ -81,18 +96,20 @@ struct EvalOptions {
   std::string ground_truth_path;
   std::vector<std::string> names;  // one per prediction file
   std::string output_directory;
+  EvalCommandOptions flags;  // as given, for the messages
 
-  static EvalOptions FromFlags() {
+  static EvalOptions FromFlags(const EvalCommandOptions& cmd) {
     EvalOptions options;
-    options.prediction_paths = SplitList(FLAGS_predictions);
-    options.ground_truth_path = FLAGS_ground_truth;
-    options.names = SplitList(FLAGS_names);
-    if (FLAGS_names.empty()) {
+    options.flags = cmd;
+    options.prediction_paths = SplitList(cmd.predictions);
+    options.ground_truth_path = cmd.ground_truth;
+    options.names = SplitList(cmd.names);
+    if (cmd.names.empty()) {
       for (const std::string& path : options.prediction_paths) {
         options.names.push_back(FileStem(path));
       }
     }
-    options.output_directory = FLAGS_out;
+    options.output_directory = cmd.out;
     return options;
   }
 
@@ -103,20 +120,20 @@ struct EvalOptions {
     }
     for (const std::string& path : prediction_paths) {
       if (path.empty()) {
-        return "--predictions='" + FLAGS_predictions +
+        return "--predictions='" + flags.predictions +
                "': empty file name in the list";
       }
     }
     if (ground_truth_path.empty()) return "--ground_truth is required";
     if (output_directory.empty()) return "--out is required (output directory)";
     if (names.size() != prediction_paths.size()) {
-      return "--names='" + FLAGS_names + "' has " +
-             std::to_string(names.size()) + " names for " +
-             std::to_string(prediction_paths.size()) + " prediction files";
+      return "--names='" + flags.names + "' has " + std::to_string(names.size()) +
+             " names for " + std::to_string(prediction_paths.size()) +
+             " prediction files";
     }
     std::set<std::string> seen;
     for (const std::string& name : names) {
-      if (name.empty()) return "--names='" + FLAGS_names + "': empty run name";
+      if (name.empty()) return "--names='" + flags.names + "': empty run name";
       if (!seen.insert(name).second) {
         return "run name '" + name +
                "' appears twice (give distinct names with --names=a,b,...)";
@@ -167,17 +184,17 @@ int WriteAndPrint(const std::vector<eval::NamedReport>& reports,
 
 // `posereg eval --heads=H1.h5[,H2.h5] --cache=TEST.h5`: every head file is a
 // run; each cache sample is predicted by its class's head.
-int RunEvalHeads() {
-  const std::vector<std::string> head_paths = SplitList(FLAGS_heads);
-  std::vector<std::string> names = SplitList(FLAGS_names);
-  if (FLAGS_names.empty()) {
+int RunEvalHeads(const EvalCommandOptions& cmd) {
+  const std::vector<std::string> head_paths = SplitList(cmd.heads);
+  std::vector<std::string> names = SplitList(cmd.names);
+  if (cmd.names.empty()) {
     for (const std::string& path : head_paths) names.push_back(FileStem(path));
   }
-  if (FLAGS_cache.empty())
+  if (cmd.cache.empty())
     return Fail("eval: --heads needs --cache (the test feature cache)");
-  if (FLAGS_out.empty())
+  if (cmd.out.empty())
     return Fail("eval: --out is required (output directory)");
-  if (!FLAGS_predictions.empty() || !FLAGS_ground_truth.empty()) {
+  if (!cmd.predictions.empty() || !cmd.ground_truth.empty()) {
     return Fail(
         "eval: give either --heads with --cache, or --predictions with "
         "--ground_truth");
@@ -187,18 +204,17 @@ int RunEvalHeads() {
                 " names for " + std::to_string(head_paths.size()) +
                 " heads files");
   }
-  if (FLAGS_tta != "none" && FLAGS_tta != "flip") {
-    return Fail("eval: --tta: unknown value '" + FLAGS_tta + "' (none, flip)");
+  if (cmd.tta != "none" && cmd.tta != "flip") {
+    return Fail("eval: --tta: unknown value '" + cmd.tta + "' (none, flip)");
   }
   try {
-    const features::FeatureCache cache =
-        features::ReadFeatureCache(FLAGS_cache);
+    const features::FeatureCache cache = features::ReadFeatureCache(cmd.cache);
     std::vector<train::MirrorPair> pairs;
-    if (FLAGS_tta == "flip") {
+    if (cmd.tta == "flip") {
       pairs = train::FindMirrorPairs(cache);
       if (pairs.empty()) {
         return Fail(
-            "eval: --tta=flip: " + FLAGS_cache +
+            "eval: --tta=flip: " + cmd.cache +
             " has no mirror pairs (a sample '<id>' with a sample '<id>" +
             train::kMirrorSuffix +
             "' of the same object); make the cache with "
@@ -206,31 +222,20 @@ int RunEvalHeads() {
       }
     }
     std::vector<eval::PoseGroundTruth> ground_truth =
-        train::CacheGroundTruth(cache, FLAGS_cache);
+        train::CacheGroundTruth(cache, cmd.cache);
     std::vector<Run> runs;
     for (size_t h = 0; h < head_paths.size(); ++h) {
       const train::HeadSet heads = train::LoadHeads(head_paths[h]);
       Run run;
       run.name = names[h];
-      run.predictions = train::PredictCacheWithHeads(heads, head_paths[h],
-                                                     cache, FLAGS_cache);
-      if (!pairs.empty()) {
-        std::vector<eval::PosePrediction> fused(pairs.size());
-        for (size_t k = 0; k < pairs.size(); ++k) {
-          fused[k] = run.predictions[pairs[k].direct];
-          fused[k].rotation = train::FuseWithMirror(
-              run.predictions[pairs[k].direct].rotation,
-              run.predictions[pairs[k].mirrored].rotation);
-        }
-        run.predictions = std::move(fused);
-      }
+      run.predictions =
+          train::PredictCacheWithHeads(heads, head_paths[h], cache, cmd.cache);
+      if (!pairs.empty())
+        run.predictions = train::FuseMirrorPredictions(run.predictions, pairs);
       runs.push_back(std::move(run));
     }
     if (!pairs.empty()) {
-      std::vector<eval::PoseGroundTruth> direct(pairs.size());
-      for (size_t k = 0; k < pairs.size(); ++k)
-        direct[k] = ground_truth[pairs[k].direct];
-      ground_truth = std::move(direct);
+      ground_truth = train::DirectRows(ground_truth, pairs);
       std::cout << "tta=flip: " << pairs.size()
                 << " samples fused with their mirror images ("
                 << cache.num_samples - 2 * static_cast<int64_t>(pairs.size())
@@ -239,16 +244,17 @@ int RunEvalHeads() {
     std::vector<eval::NamedReport> reports;
     std::string error;
     if (!EvaluateRuns(runs, ground_truth, &reports, &error)) return Fail(error);
-    return WriteAndPrint(reports, FLAGS_out);
+    return WriteAndPrint(reports, cmd.out);
   } catch (const std::exception& e) {
     return Fail(std::string("eval: ") + e.what());
   }
 }
 
 int RunEval(int argc, char** argv) {
-  ParseCommandFlags("eval", &argc, &argv);
-  if (!FLAGS_heads.empty()) return RunEvalHeads();
-  const EvalOptions options = EvalOptions::FromFlags();
+  EvalCommandOptions cmd;
+  ParseCommandOptions("eval", argc, argv, &cmd);
+  if (!cmd.heads.empty()) return RunEvalHeads(cmd);
+  const EvalOptions options = EvalOptions::FromFlags(cmd);
   if (auto problem = options.Check()) return Fail(*problem);
 
   std::string error;

@@ -6,12 +6,6 @@
 //                  [--mean=103.939,116.779,123.68] [--channel_order=BGR]
 //   posereg import --onnx=model.onnx --arch=... --out=...
 //
-// The generic flag names (--arch, --out, --mean, --scale, --channel_order,
-// --match) are those of this command only; gflags flags are global to the
-// binary, so they are defined as --import_<name> and the short spellings are
-// rewritten before parsing.
-#include <gflags/gflags.h>
-
 #include <iostream>
 #include <sstream>
 #include <string>
@@ -22,48 +16,41 @@
 #include "network/model_file.h"
 #include "network/network.h"
 
-DECLARE_bool(quiet);
-
-DEFINE_string(caffe_prototxt, "", "Caffe network definition (.prototxt)");
-DEFINE_string(caffe_model, "", "Caffe weights (.caffemodel)");
-DEFINE_string(onnx, "", "ONNX model (instead of the Caffe pair)");
-DEFINE_string(import_arch, "",
-              "Our architecture JSON the weights are for (--arch)");
-DEFINE_string(import_out, "", "Output model file, HDF5 (--out)");
-DEFINE_string(import_mean, "",
-              "Per-channel input mean stored as preprocessing metadata, "
-              "comma-separated in the network's channel order (--mean)");
-DEFINE_double(import_scale, 1.0,
-              "Input scale stored as metadata: input = (pixel - mean) * "
-              "scale (--scale)");
-DEFINE_string(import_channel_order, "BGR",
-              "Channel order of the network input, BGR (Caffe) or RGB "
-              "(--channel_order)");
-DEFINE_string(import_match, "auto",
-              "How layers are matched: auto (names, else order), name, order "
-              "(--match)");
-
 namespace posereg::apps {
 namespace {
 
-constexpr const char* kAliases[] = {"arch",  "out",           "mean",
-                                    "scale", "channel_order", "match"};
+struct ImportCommandOptions {
+  std::string caffe_prototxt;
+  std::string caffe_model;
+  std::string onnx;
+  std::string arch;
+  std::string out;
+  std::string mean;
+  double scale = 1.0;
+  std::string channel_order = "BGR";
+  std::string match = "auto";
 
-// "--out=x" -> "--import_out=x" (also "--out x").
-std::vector<std::string> RewriteAliases(int argc, char** argv) {
-  std::vector<std::string> args(argv, argv + argc);
-  for (size_t i = 1; i < args.size(); ++i) {
-    for (const char* alias : kAliases) {
-      for (const std::string dashes : {"--", "-"}) {
-        const std::string flag = dashes + alias;
-        if (args[i] == flag || args[i].rfind(flag + "=", 0) == 0) {
-          args[i] =
-              "--import_" + std::string(alias) + args[i].substr(flag.size());
-        }
-      }
-    }
-  }
-  return args;
+  void AddFlags(FlagTable* flags);
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
+};
+
+void ImportCommandOptions::AddFlags(FlagTable* flags) {
+  flags->Add("caffe_prototxt", &caffe_prototxt,
+             "Caffe network definition (.prototxt)");
+  flags->Add("caffe_model", &caffe_model, "Caffe weights (.caffemodel)");
+  flags->Add("onnx", &onnx, "ONNX model (instead of the Caffe pair)");
+  flags->Add("arch", &arch, "Our architecture JSON the weights are for");
+  flags->Add("out", &out, "Output model file, HDF5");
+  flags->Add("mean", &mean,
+             "Per-channel input mean stored as preprocessing metadata, "
+             "comma-separated in the network's channel order");
+  flags->Add("scale", &scale,
+             "Input scale stored as metadata: input = (pixel - mean) * "
+             "scale");
+  flags->Add("channel_order", &channel_order,
+             "Channel order of the network input, BGR (Caffe) or RGB");
+  flags->Add("match", &match,
+             "How layers are matched: auto (names, else order), name, order");
 }
 
 bool ParseMean(const std::string& text, std::vector<double>* mean,
@@ -88,74 +75,66 @@ bool ParseMean(const std::string& text, std::vector<double>* mean,
 }
 
 int RunImport(int argc, char** argv) {
-  static std::vector<std::string> storage;
-  static std::vector<char*> pointers;
-  storage = RewriteAliases(argc, argv);
-  for (std::string& a : storage) pointers.push_back(a.data());
-  pointers.push_back(nullptr);
-  int new_argc = static_cast<int>(storage.size());
-  char** new_argv = pointers.data();
-  ParseCommandFlags("import", &new_argc, &new_argv);
+  ImportCommandOptions cmd;
+  ParseCommandOptions("import", argc, argv, &cmd);
 
   using network::ImportOptions;
-  const bool caffe =
-      !FLAGS_caffe_prototxt.empty() || !FLAGS_caffe_model.empty();
-  const bool onnx = !FLAGS_onnx.empty();
+  const bool caffe = !cmd.caffe_prototxt.empty() || !cmd.caffe_model.empty();
+  const bool onnx = !cmd.onnx.empty();
   if (caffe == onnx)
     return Fail(
         "import: give either --caffe_prototxt and --caffe_model, or "
         "--onnx");
-  if (caffe && (FLAGS_caffe_prototxt.empty() || FLAGS_caffe_model.empty()))
+  if (caffe && (cmd.caffe_prototxt.empty() || cmd.caffe_model.empty()))
     return Fail("import: --caffe_prototxt and --caffe_model go together");
-  if (FLAGS_import_arch.empty()) return Fail("import: --arch is required");
-  if (FLAGS_import_out.empty()) return Fail("import: --out is required");
+  if (cmd.arch.empty()) return Fail("import: --arch is required");
+  if (cmd.out.empty()) return Fail("import: --out is required");
   ImportOptions options;
-  if (FLAGS_import_match == "auto") {
+  if (cmd.match == "auto") {
     options.match = ImportOptions::Match::kAuto;
-  } else if (FLAGS_import_match == "name") {
+  } else if (cmd.match == "name") {
     options.match = ImportOptions::Match::kByName;
-  } else if (FLAGS_import_match == "order") {
+  } else if (cmd.match == "order") {
     options.match = ImportOptions::Match::kByOrder;
   } else {
     return Fail("import: --match must be auto, name or order, got '" +
-                FLAGS_import_match + "'");
+                cmd.match + "'");
   }
   network::ModelMetadata metadata;
   std::string error;
-  if (!ParseMean(FLAGS_import_mean, &metadata.preprocessing.mean, &error))
+  if (!ParseMean(cmd.mean, &metadata.preprocessing.mean, &error))
     return Fail("import: " + error);
 
-  auto net = network::Network::FromFile(FLAGS_import_arch, &error);
+  auto net = network::Network::FromFile(cmd.arch, &error);
   if (!net) return Fail(error);
   const network::Shape& input = net->input_shape();
   metadata.has_preprocessing = input.rank() == 3;
-  metadata.preprocessing.scale = FLAGS_import_scale;
-  metadata.preprocessing.channel_order = FLAGS_import_channel_order;
+  metadata.preprocessing.scale = cmd.scale;
+  metadata.preprocessing.channel_order = cmd.channel_order;
   if (input.rank() == 3) {
     metadata.preprocessing.input_height = input[1];
     metadata.preprocessing.input_width = input[2];
-  } else if (!FLAGS_import_mean.empty()) {
-    return Fail("import: --mean is for image networks; " + FLAGS_import_arch +
+  } else if (!cmd.mean.empty()) {
+    return Fail("import: --mean is for image networks; " + cmd.arch +
                 " has input " + input.ToString());
   }
-  metadata.source = caffe ? "imported from " + FLAGS_caffe_model
-                          : "imported from " + FLAGS_onnx;
+  metadata.source =
+      caffe ? "imported from " + cmd.caffe_model : "imported from " + cmd.onnx;
 
   network::ImportSummary summary;
   const bool ok =
-      caffe ? network::ImportCaffe(FLAGS_caffe_prototxt, FLAGS_caffe_model,
-                                   net.get(), &error, &summary, options)
-            : network::ImportOnnx(FLAGS_onnx, net.get(), &error, &summary,
-                                  options);
+      caffe
+          ? network::ImportCaffe(cmd.caffe_prototxt, cmd.caffe_model, net.get(),
+                                 &error, &summary, options)
+          : network::ImportOnnx(cmd.onnx, net.get(), &error, &summary, options);
   if (!ok) return Fail(error);
-  if (!network::SaveModel(FLAGS_import_out, *net, metadata, &error))
-    return Fail(error);
-  if (!FLAGS_quiet) {
+  if (!network::SaveModel(cmd.out, *net, metadata, &error)) return Fail(error);
+  if (!Common().quiet) {
     std::cout << "matched " << summary.lines.size() << " layers by "
               << (summary.matched_by_name ? "name" : "order") << ":\n";
     for (const std::string& line : summary.lines)
       std::cout << "  " << line << "\n";
-    std::cout << "wrote " << FLAGS_import_out << " (" << net->num_parameters()
+    std::cout << "wrote " << cmd.out << " (" << net->num_parameters()
               << " parameters, architecture '" << net->spec().name << "')"
               << std::endl;
   }

@@ -6,13 +6,15 @@
 #include <string>
 
 #include "apps/command.h"
+#include "apps/stop_signal.h"
 #include "src/util/openmp_wait_policy.h"
 
 namespace posereg::apps {
 namespace {
 
 int RunHelp(int argc, char** argv) {
-  ParseCommandFlags("help", &argc, &argv);  // rejects stray arguments
+  FlagTable flags;
+  ParseCommandFlags("help", &flags, argc, argv);  // rejects stray arguments
   std::cout << "posereg " << POSEREG_VERSION
             << ": 3D pose regression on SO(3) with Ceres.\n\n"
             << "Usage: posereg <command> [--flag=value ...]\n"
@@ -22,7 +24,8 @@ int RunHelp(int argc, char** argv) {
 }
 
 int RunVersion(int argc, char** argv) {
-  ParseCommandFlags("version", &argc, &argv);
+  FlagTable flags;
+  ParseCommandFlags("version", &flags, argc, argv);
   std::cout << "posereg " << POSEREG_VERSION << std::endl;
   return 0;
 }
@@ -52,6 +55,7 @@ int main(int argc, char** argv) {
   // posereg cache decodes JPEGs on a thread beside the OpenMP forward pass:
   // it runs with waiting OpenMP threads asleep (src/util/openmp_wait_policy.h).
   if (name == "cache") posereg::util::ReexecWithPassiveOpenMpWait(argv);
+  posereg::apps::InstallStopSignalHandler();
   if (name == "--help" || name == "-h") name = "help";
   if (name == "--version") name = "version";
   for (const auto& command : CommandRegistry()) {

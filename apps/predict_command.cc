@@ -3,13 +3,12 @@
 // matrix and azimuth, elevation, theta, and optionally draws the pose. The
 // logic lives in src/train/predictor.h and src/render/pose_overlay.h
 // (docs/predict.md).
-#include <gflags/gflags.h>
-
 #include <cmath>
 #include <cstdio>
 #include <iostream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -25,81 +24,63 @@
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
 
-DECLARE_int32(threads);
-
-// gflags names are global to the binary, and --tta, --context_padding,
-// --resize, --border belong to other commands; this command's flags are
-// therefore defined as --predict_<name> and the plain spellings rewritten
-// before parsing (as render_command.cc does).
-DEFINE_string(predict_image, "", "Image file (any format OpenCV reads)");
-DEFINE_string(predict_box, "",
-              "Object box x1,y1,x2,y2: PASCAL one-based inclusive pixels");
-DEFINE_string(predict_class, "",
-              "Object class (a PASCAL3D+ class with a head)");
-DEFINE_string(predict_tta, "none",
-              "none, or flip: fuse with the mirror image's prediction");
-DEFINE_string(predict_draw, "",
-              "Write the image with the predicted pose here (PNG, JPG)");
-DEFINE_bool(predict_json, false, "Print one JSON object instead of text");
-DEFINE_string(predict_cad, "",
-              "CAD/<cls>.mat whose model --draw shows as a wireframe (or give "
-              "--dataset=DIR for DIR/CAD/<cls>.mat)");
-DEFINE_int32(predict_cad_index, 1, "One-based CAD model of the file to draw");
-DEFINE_double(predict_context_padding, 0,
-              "Crop: fraction of the box added on each side (must be the "
-              "training cache's; default: --cache's, else the model's recorded "
-              "training crop, else 0, as in posereg cache)");
-DEFINE_string(predict_resize, "warp",
-              "Crop: warp | keep_aspect_pad | keep_aspect_context (default: "
-              "--cache's, else warp)");
-DEFINE_string(
-    predict_border, "replicate",
-    "Crop: replicate | constant (default: --cache's, else replicate)");
-
 namespace posereg::apps {
 namespace {
 
-const char* const kPredictFlagNames[] = {
-    "image", "box",       "class",           "tta",    "draw",  "json",
-    "cad",   "cad_index", "context_padding", "resize", "border"};
+struct PredictCommandOptions {
+  std::string model;
+  std::string heads;
+  std::string cache;
+  std::string dataset;
+  std::string image;
+  std::string box;
+  std::string class_name;
+  std::string tta = "none";
+  std::string draw;
+  bool json = false;
+  std::string cad;
+  int cad_index = 1;
+  // Unset unless given: then --cache's, else posereg cache's defaults.
+  std::optional<double> context_padding;
+  std::optional<std::string> resize;
+  std::optional<std::string> border;
 
-void RewriteFlagAliases(int* argc, char*** argv) {
-  static std::vector<std::string> storage;
-  static std::vector<char*> pointers;
-  storage.assign(*argv, *argv + *argc);
-  auto known = [](const std::string& n) {
-    for (const char* k : kPredictFlagNames) {
-      if (n == k) return true;
-    }
-    return false;
-  };
-  for (size_t i = 1; i < storage.size(); ++i) {
-    std::string& arg = storage[i];
-    if (arg == "--") break;
-    if (arg.rfind('-', 0) != 0) continue;
-    const size_t dashes = arg.rfind("--", 0) == 0 ? 2 : 1;
-    const size_t eq = arg.find('=');
-    std::string name = arg.substr(
-        dashes, eq == std::string::npos ? std::string::npos : eq - dashes);
-    std::string negation;
-    if (!known(name) && name.rfind("no", 0) == 0 && known(name.substr(2))) {
-      negation = "no";
-      name = name.substr(2);
-    }
-    if (known(name)) {
-      arg = "--" + negation + "predict_" + name +
-            (eq == std::string::npos ? "" : arg.substr(eq));
-    }
-  }
-  pointers.clear();
-  for (auto& s : storage) pointers.push_back(s.data());
-  pointers.push_back(nullptr);
-  *argv = pointers.data();
-}
+  void AddFlags(FlagTable* flags);
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
+};
 
-bool FlagGiven(const char* name) {
-  gflags::CommandLineFlagInfo info;
-  return gflags::GetCommandLineFlagInfo(name, &info) && !info.is_default;
+void PredictCommandOptions::AddFlags(FlagTable* flags) {
+  AddSharedFlag(flags, "model", &model);
+  AddSharedFlag(flags, "heads", &heads);
+  AddSharedFlag(flags, "cache", &cache);
+  AddSharedFlag(flags, "dataset", &dataset);
+  flags->Add("image", &image, "Image file (any format OpenCV reads)");
+  flags->Add("box", &box,
+             "Object box x1,y1,x2,y2: PASCAL one-based inclusive pixels");
+  flags->Add("class", &class_name,
+             "Object class (a PASCAL3D+ class with a head)");
+  flags->Add("tta", &tta,
+             "none, or flip: fuse with the mirror image's prediction");
+  flags->Add("draw", &draw,
+             "Write the image with the predicted pose here (PNG, JPG)");
+  flags->Add("json", &json, "Print one JSON object instead of text");
+  flags->Add("cad", &cad,
+             "CAD/<cls>.mat whose model --draw shows as a wireframe (or give "
+             "--dataset=DIR for DIR/CAD/<cls>.mat)");
+  flags->Add("cad_index", &cad_index,
+             "One-based CAD model of the file to draw");
+  flags->Add("context_padding", &context_padding,
+             "Crop: fraction of the box added on each side (must be the "
+             "training cache's; default: --cache's, else the model's recorded "
+             "training crop, else 0, as in posereg cache)",
+             "0");
+  flags->Add("resize", &resize,
+             "Crop: warp | keep_aspect_pad | keep_aspect_context (default: "
+             "--cache's, else warp)",
+             "warp");
+  flags->Add("border", &border,
+             "Crop: replicate | constant (default: --cache's, else replicate)",
+             "replicate");
 }
 
 // "x1,y1,x2,y2" -> four finite numbers.
@@ -139,41 +120,37 @@ nlohmann::json MatrixJson(const Eigen::Matrix3d& m) {
 // The crop settings: posereg cache's defaults, then --cache's
 // /augmentation, then the flags given on the command line. Also checks the
 // cache against the model and heads when --cache is given.
-bool ResolveCropOptions(augment::CropOptions* crop, std::string* error) {
-  if (!FLAGS_cache.empty()) {
-    if (!util::FileExists(FLAGS_cache)) {
-      *error = FLAGS_cache + ": cache file not found";
+bool ResolveCropOptions(const PredictCommandOptions& cmd,
+                        augment::CropOptions* crop, std::string* error) {
+  if (!cmd.cache.empty()) {
+    if (!util::FileExists(cmd.cache)) {
+      *error = cmd.cache + ": cache file not found";
       return false;
     }
     features::CacheMetadata metadata;
     try {
-      metadata = features::ReadCacheMetadata(FLAGS_cache);
+      metadata = features::ReadCacheMetadata(cmd.cache);
     } catch (const std::exception& e) {
-      *error = FLAGS_cache + ": " + e.what();
+      *error = cmd.cache + ": " + e.what();
       return false;
     }
     if (!train::CropOptionsFromAugmentationJson(metadata.augmentation, crop,
                                                 error)) {
-      *error = FLAGS_cache + ": " + *error;
+      *error = cmd.cache + ": " + *error;
       return false;
     }
   } else {
     // An unreadable model is reported by LoadPredictor.
-    RecordedContextPadding(FLAGS_model, &crop->context_padding);
+    RecordedContextPadding(cmd.model, &crop->context_padding);
   }
-  if (FlagGiven("predict_context_padding")) {
-    crop->context_padding = FLAGS_predict_context_padding;
-  }
-  if (FlagGiven("predict_resize") &&
-      !augment::ParseResizeMode(FLAGS_predict_resize, &crop->resize)) {
-    *error = "--resize='" + FLAGS_predict_resize +
+  if (cmd.context_padding) crop->context_padding = *cmd.context_padding;
+  if (cmd.resize && !augment::ParseResizeMode(*cmd.resize, &crop->resize)) {
+    *error = "--resize='" + *cmd.resize +
              "' is not warp, keep_aspect_pad or keep_aspect_context";
     return false;
   }
-  if (FlagGiven("predict_border") &&
-      !augment::ParseBorderMode(FLAGS_predict_border, &crop->border)) {
-    *error =
-        "--border='" + FLAGS_predict_border + "' is not replicate or constant";
+  if (cmd.border && !augment::ParseBorderMode(*cmd.border, &crop->border)) {
+    *error = "--border='" + *cmd.border + "' is not replicate or constant";
     return false;
   }
   return true;
@@ -182,132 +159,126 @@ bool ResolveCropOptions(augment::CropOptions* crop, std::string* error) {
 // With --cache: the cache's layer must be the heads' and its model the same
 // file contents as --model (its model_fingerprint), else the crops and
 // features would not be those the heads were trained on.
-bool CheckCacheAgainst(const train::Predictor& predictor, std::string* error) {
-  if (FLAGS_cache.empty()) return true;
+bool CheckCacheAgainst(const PredictCommandOptions& cmd,
+                       const train::Predictor& predictor, std::string* error) {
+  if (cmd.cache.empty()) return true;
   try {
     const features::CacheMetadata metadata =
-        features::ReadCacheMetadata(FLAGS_cache);
+        features::ReadCacheMetadata(cmd.cache);
     if (metadata.layer != predictor.heads().feature_layer) {
-      *error = FLAGS_cache + ": layer '" + metadata.layer + "' differs from " +
-               FLAGS_heads + "'s feature_layer '" +
+      *error = cmd.cache + ": layer '" + metadata.layer + "' differs from " +
+               cmd.heads + "'s feature_layer '" +
                predictor.heads().feature_layer + "'";
       return false;
     }
     if (metadata.input_size > 0 &&
         metadata.input_size != predictor.input_size()) {
-      *error = FLAGS_cache + ": input_size " +
+      *error = cmd.cache + ": input_size " +
                std::to_string(metadata.input_size) + " differs from " +
-               FLAGS_model + "'s input " +
-               std::to_string(predictor.input_size());
+               cmd.model + "'s input " + std::to_string(predictor.input_size());
       return false;
     }
-    util::HdfFile file(FLAGS_cache, util::HdfFile::Mode::kRead);
+    util::HdfFile file(cmd.cache, util::HdfFile::Mode::kRead);
     if (file.HasAttribute("/", "model_fingerprint")) {
       const std::string stored =
           file.GetStringAttribute("/", "model_fingerprint");
-      const std::string actual = features::FileFingerprint(FLAGS_model, error);
+      const std::string actual = features::FileFingerprint(cmd.model, error);
       if (actual.empty()) return false;
       if (stored != actual) {
-        *error = FLAGS_cache + ": model_fingerprint " + stored +
-                 " differs from " + FLAGS_model + "'s " + actual +
+        *error = cmd.cache + ": model_fingerprint " + stored +
+                 " differs from " + cmd.model + "'s " + actual +
                  " (the cache was made with another model file)";
         return false;
       }
     }
   } catch (const std::exception& e) {
-    *error = FLAGS_cache + ": " + e.what();
+    *error = cmd.cache + ": " + e.what();
     return false;
   }
   return true;
 }
 
 int RunPredict(int argc, char** argv) {
-  RewriteFlagAliases(&argc, &argv);
-  ParseCommandFlags("predict", &argc, &argv);
-  if (FLAGS_model.empty()) return Fail("predict: --model is required");
-  if (FLAGS_heads.empty()) return Fail("predict: --heads is required");
-  if (FLAGS_predict_image.empty()) return Fail("predict: --image is required");
-  if (FLAGS_predict_box.empty())
-    return Fail("predict: --box=x1,y1,x2,y2 is required");
-  if (FLAGS_predict_class.empty()) return Fail("predict: --class is required");
-  const bool flip_tta = FLAGS_predict_tta == "flip";
-  if (!flip_tta && FLAGS_predict_tta != "none") {
-    return Fail("predict: --tta: unknown value '" + FLAGS_predict_tta +
-                "' (none, flip)");
+  PredictCommandOptions cmd;
+  ParseCommandOptions("predict", argc, argv, &cmd);
+  if (cmd.model.empty()) return Fail("predict: --model is required");
+  if (cmd.heads.empty()) return Fail("predict: --heads is required");
+  if (cmd.image.empty()) return Fail("predict: --image is required");
+  if (cmd.box.empty()) return Fail("predict: --box=x1,y1,x2,y2 is required");
+  if (cmd.class_name.empty()) return Fail("predict: --class is required");
+  const bool flip_tta = cmd.tta == "flip";
+  if (!flip_tta && cmd.tta != "none") {
+    return Fail("predict: --tta: unknown value '" + cmd.tta + "' (none, flip)");
   }
   std::string error;
   augment::Box box;
-  if (!ParseBox(FLAGS_predict_box, &box, &error))
-    return Fail("predict: " + error);
+  if (!ParseBox(cmd.box, &box, &error)) return Fail("predict: " + error);
   const std::string problem = augment::CheckBox(box);
   if (!problem.empty()) return Fail("predict: --box: " + problem);
-  const std::string& cls = FLAGS_predict_class;
+  const std::string& cls = cmd.class_name;
   if (data::Pascal3dClassId(cls) < 0) {
     return Fail("predict: --class: unknown class '" + cls + "'");
   }
 
   // Inputs that are only files: checked before the network is loaded.
-  if (!util::FileExists(FLAGS_predict_image)) {
-    return Fail("predict: " + FLAGS_predict_image + ": image file not found");
+  if (!util::FileExists(cmd.image)) {
+    return Fail("predict: " + cmd.image + ": image file not found");
   }
   cv::Mat image;
   try {
-    image = cv::imread(FLAGS_predict_image, cv::IMREAD_COLOR);
+    image = cv::imread(cmd.image, cv::IMREAD_COLOR);
   } catch (const cv::Exception&) {
     image = cv::Mat();
   }
   if (image.empty()) {
-    return Fail("predict: " + FLAGS_predict_image +
-                ": not an image OpenCV can read");
+    return Fail("predict: " + cmd.image + ": not an image OpenCV can read");
   }
   const std::string overlap =
       augment::CheckBoxOverlapsImage(box, image.cols, image.rows);
   if (!overlap.empty()) {
-    return Fail("predict: --box: " + overlap + " (" + FLAGS_predict_image +
-                " is " + std::to_string(image.cols) + "x" +
-                std::to_string(image.rows) + ")");
+    return Fail("predict: --box: " + overlap + " (" + cmd.image + " is " +
+                std::to_string(image.cols) + "x" + std::to_string(image.rows) +
+                ")");
   }
   data::CadModel cad;
   bool have_cad = false;
-  if (!FLAGS_predict_draw.empty() &&
-      (!FLAGS_predict_cad.empty() || !FLAGS_dataset.empty())) {
-    const std::string path = !FLAGS_predict_cad.empty()
-                                 ? FLAGS_predict_cad
-                                 : FLAGS_dataset + "/CAD/" + cls + ".mat";
+  if (!cmd.draw.empty() && (!cmd.cad.empty() || !cmd.dataset.empty())) {
+    const std::string path =
+        !cmd.cad.empty() ? cmd.cad : cmd.dataset + "/CAD/" + cls + ".mat";
     if (!util::FileExists(path))
       return Fail("predict: " + path + ": CAD file not found");
     std::vector<data::CadModel> models;
     if (!data::ReadCadMat(path, cls, &models, &error))
       return Fail("predict: " + error);
-    if (FLAGS_predict_cad_index < 1 ||
-        FLAGS_predict_cad_index > static_cast<int>(models.size())) {
-      return Fail(
-          "predict: --cad_index=" + std::to_string(FLAGS_predict_cad_index) +
-          " outside 1.." + std::to_string(models.size()) + " (" + path + ")");
+    if (cmd.cad_index < 1 || cmd.cad_index > static_cast<int>(models.size())) {
+      return Fail("predict: --cad_index=" + std::to_string(cmd.cad_index) +
+                  " outside 1.." + std::to_string(models.size()) + " (" + path +
+                  ")");
     }
-    cad = models[FLAGS_predict_cad_index - 1];
+    cad = models[cmd.cad_index - 1];
     have_cad = true;
   }
 
   train::PredictorOptions options;
-  options.model = FLAGS_model;
-  options.heads = FLAGS_heads;
-  options.threads = FLAGS_threads;
-  if (!ResolveCropOptions(&options.crop, &error))
+  options.model = cmd.model;
+  options.heads = cmd.heads;
+  options.threads = Common().threads;
+  if (!ResolveCropOptions(cmd, &options.crop, &error))
     return Fail("predict: " + error);
   std::unique_ptr<train::Predictor> predictor =
       train::Predictor::Create(options, &error);
   if (!predictor) return Fail("predict: " + error);
-  if (!CheckCacheAgainst(*predictor, &error)) return Fail("predict: " + error);
+  if (!CheckCacheAgainst(cmd, *predictor, &error))
+    return Fail("predict: " + error);
   if (predictor->HeadIndex(cls, &error) < 0) {
-    return Fail("predict: --class: " + FLAGS_heads + ": " + error);
+    return Fail("predict: --class: " + cmd.heads + ": " + error);
   }
   train::Prediction p;
   if (!predictor->Predict(image, box, cls, flip_tta, &p, &error)) {
     return Fail("predict: " + error);
   }
 
-  if (!FLAGS_predict_draw.empty()) {
+  if (!cmd.draw.empty()) {
     render::PoseOverlay overlay;
     overlay.rotation = p.rotation;
     overlay.box = box;
@@ -318,9 +289,9 @@ int RunPredict(int argc, char** argv) {
                     "theta " + Angle(p.theta_deg)};
     const cv::Mat drawn = render::DrawPoseOverlay(image, overlay);
     std::vector<unsigned char> bytes;
-    const size_t dot = FLAGS_predict_draw.find_last_of('.');
+    const size_t dot = cmd.draw.find_last_of('.');
     const std::string ext =
-        dot == std::string::npos ? ".png" : FLAGS_predict_draw.substr(dot);
+        dot == std::string::npos ? ".png" : cmd.draw.substr(dot);
     bool encoded = false;
     try {
       encoded = cv::imencode(ext, drawn, bytes);
@@ -328,22 +299,21 @@ int RunPredict(int argc, char** argv) {
       encoded = false;
     }
     if (!encoded) {
-      return Fail("predict: --draw=" + FLAGS_predict_draw +
+      return Fail("predict: --draw=" + cmd.draw +
                   ": cannot encode an image as '" + ext +
                   "' (use .png or .jpg)");
     }
-    if (!util::WriteFileAtomically(FLAGS_predict_draw,
-                                   std::string(bytes.begin(), bytes.end()),
-                                   &error)) {
+    if (!util::WriteFileAtomically(
+            cmd.draw, std::string(bytes.begin(), bytes.end()), &error)) {
       return Fail("predict: " + error);
     }
   }
 
   const augment::CropOptions& crop = predictor->crop_options();
-  if (FLAGS_predict_json) {
+  if (cmd.json) {
     nlohmann::json j;
     j["class"] = cls;
-    j["image"] = FLAGS_predict_image;
+    j["image"] = cmd.image;
     j["box"] = {box[0], box[1], box[2], box[3]};
     j["tta"] = flip_tta ? "flip" : "none";
     j["rotation"] = MatrixJson(p.rotation);
@@ -357,7 +327,7 @@ int RunPredict(int argc, char** argv) {
                  {"resize", augment::ResizeModeName(crop.resize)},
                  {"border", augment::BorderModeName(crop.border)},
                  {"crop_size", crop.output_size}};
-    if (!FLAGS_predict_draw.empty()) j["draw"] = FLAGS_predict_draw;
+    if (!cmd.draw.empty()) j["draw"] = cmd.draw;
     std::cout << j.dump() << std::endl;
     return 0;
   }
@@ -378,8 +348,8 @@ int RunPredict(int argc, char** argv) {
   std::printf("azimuth:   %.6f deg\n", p.azimuth_deg);
   std::printf("elevation: %.6f deg\n", p.elevation_deg);
   std::printf("theta:     %.6f deg\n", p.theta_deg);
-  if (!FLAGS_predict_draw.empty()) {
-    std::printf("drawn: %s\n", FLAGS_predict_draw.c_str());
+  if (!cmd.draw.empty()) {
+    std::printf("drawn: %s\n", cmd.draw.c_str());
   }
   return 0;
 }
@@ -403,9 +373,7 @@ POSEREG_COMMAND(
     "--resize, --border as the cache command. --tta=flip fuses the prediction "
     "with the mirror image's. --draw writes the image with the object's axes "
     "(x red, y green, z blue), the CAD wireframe when a CAD file is given, and "
-    "the class and angles (docs/predict.md).\n"
-    "Flags below are listed as --predict_<name>; --<name> is accepted too.",
+    "the class and angles (docs/predict.md).",
     RunPredict);
-POSEREG_SHARED_FLAGS("predict", "model", "heads", "cache", "dataset");
 
 }  // namespace posereg::apps

@@ -1,161 +1,151 @@
 // posereg pretrain: trains the feature network from scratch as a classifier
 // of rendered CAD instances (or categories). Logic lives in
 // src/train/pretrainer.h.
-#include <gflags/gflags.h>
 #include <omp.h>
 
-#include <atomic>
-#include <csignal>
 #include <cstdio>
 #include <string>
 #include <vector>
 
 #include "apps/command.h"
 #include "apps/shared_flags.h"
+#include "apps/stop_signal.h"
 #include "src/train/pretrainer.h"
 #include "src/util/atomic_file.h"
-
-DECLARE_int32(threads);
-DECLARE_bool(quiet);
-
-DEFINE_string(pretrain_arch, "",
-              "Architecture JSON; its last inner_product layer is resized to "
-              "the number of classes (default: data/arch/vggm_small.json of "
-              "the current directory, else of the source tree)");
-DEFINE_string(pretrain_target, "instance_view",
-              "Classification target: instance (CAD instance across all "
-              "categories, 12 x cad_per_class classes), instance_view (CAD "
-              "instance x azimuth bin, 12 x cad_per_class x view_bins) or "
-              "category (12)");
-DEFINE_int32(pretrain_view_bins, 8,
-             "instance_view: azimuth bins (of 360 / n degrees, bin 0 centred "
-             "on azimuth 0)");
-DEFINE_int32(pretrain_cad_per_class, 8, "Procedural CAD instances per class");
-DEFINE_uint64(pretrain_cad_seed, 1001,
-              "Seed of the procedural CAD instances (posereg render uses 1)");
-DEFINE_int32(pretrain_render_size, 128,
-             "Side of the rendered image the object box is cropped from");
-DEFINE_int32(pretrain_supersample, 2, "Anti-aliasing samples per pixel side");
-DEFINE_double(pretrain_uniform_fraction, 0.5,
-              "Share of viewpoints from the uniform sampler (the rest from "
-              "the real-like sampler)");
-DEFINE_double(pretrain_occlusion, 0.2, "Probability of occluders");
-DEFINE_double(pretrain_truncation, 0.1, "Probability of truncation");
-DEFINE_string(pretrain_backgrounds, "",
-              "Directory of background photos (default: procedural clutter)");
-DEFINE_double(pretrain_context_padding, 0.1,
-              "Box context on each side, fraction of the box (use the same "
-              "in posereg cache)");
-DEFINE_double(pretrain_box_shift, 0.05,
-              "Training crops: random box centre shift, fraction of its size");
-DEFINE_double(pretrain_box_scale, 0.1,
-              "Training crops: box size times exp(U(-s, s))");
-DEFINE_double(pretrain_flip, 0.5, "Probability of a horizontal flip");
-DEFINE_int32(pretrain_render_threads, 1,
-             "Threads rendering the next batch while the network trains "
-             "(network threads: --threads)");
-DEFINE_int32(pretrain_epochs, 10, "Epochs");
-DEFINE_int32(pretrain_images_per_epoch, 12800,
-             "Fresh renders per epoch (a multiple of batch_size)");
-DEFINE_int32(pretrain_val_images, 1920,
-             "Held-out renders (balanced over the 12 categories)");
-DEFINE_int32(pretrain_batch_size, 64, "Mini-batch size");
-DEFINE_string(pretrain_optimizer, "adam", "adam or sgd (with momentum)");
-DEFINE_double(pretrain_learning_rate, 1e-3, "Base learning rate");
-DEFINE_string(pretrain_schedule, "step:4:0.3",
-              "Rate per epoch: constant | inverse | step:<n>:<gamma>");
-DEFINE_double(pretrain_dropout, 0,
-              "Ratio of every dropout layer (negative: the architecture's)");
-DEFINE_int32(pretrain_warmup_steps, 100,
-             "Linear ramp of the rate over the first steps");
-DEFINE_double(pretrain_momentum, 0.9, "SGD momentum");
-DEFINE_double(pretrain_weight_decay, 0, "L2 weight decay on weights");
-DEFINE_string(pretrain_checkpoint, "",
-              "Checkpoint file (default: <out>.ckpt.h5); an existing one is "
-              "resumed");
-DEFINE_string(pretrain_log_csv, "", "Per-epoch log (default: <out>.log.csv)");
-DEFINE_string(pretrain_steps_csv, "",
-              "Per-log_every-steps log (default: <out>.steps.csv)");
-DEFINE_string(pretrain_curves, "",
-              "Training curves PNG (default: <out>.curves.png)");
-DEFINE_bool(pretrain_plot_only, false,
-            "Only redraw the curves PNG from the logs of --out (e.g. of a "
-            "run in progress) and exit");
-DEFINE_int32(pretrain_checkpoint_every, 100,
-             "Steps between checkpoints (also at every epoch end)");
-DEFINE_int32(pretrain_log_every, 20, "Steps per row of the steps log");
-DEFINE_int64(pretrain_max_steps, 0,
-             "Stop after this many steps in this run, with a checkpoint to "
-             "resume from (0: no limit)");
 
 namespace posereg::apps {
 namespace {
 
-// gflags names are global and other commands define --epochs,
-// --learning_rate, ...; this command's flags are therefore defined as
-// --pretrain_<name> and the plain spellings are rewritten before parsing
-// (as posereg render does).
-const char* const kPretrainFlagNames[] = {
-    "arch",           "target",           "cad_per_class",
-    "view_bins",      "cad_seed",         "render_size",
-    "supersample",    "uniform_fraction", "occlusion",
-    "truncation",     "backgrounds",      "context_padding",
-    "box_shift",      "box_scale",        "flip",
-    "render_threads", "epochs",           "images_per_epoch",
-    "val_images",     "batch_size",       "optimizer",
-    "learning_rate",  "schedule",         "warmup_steps",
-    "dropout",        "momentum",         "weight_decay",
-    "checkpoint",     "curves",           "plot_only",
-    "log_csv",        "steps_csv",        "checkpoint_every",
-    "log_every",      "max_steps"};
+struct PretrainCommandOptions {
+  std::string out;
+  uint64_t seed = 1;
+  std::string arch;
+  std::string target = "instance_view";
+  int view_bins = 8;
+  int cad_per_class = 8;
+  uint64_t cad_seed = 1001;
+  int render_size = 128;
+  int supersample = 2;
+  double uniform_fraction = 0.5;
+  double occlusion = 0.2;
+  double truncation = 0.1;
+  std::string backgrounds;
+  double context_padding = 0.1;
+  double box_shift = 0.05;
+  double box_scale = 0.1;
+  double flip = 0.5;
+  int render_threads = 1;
+  int epochs = 10;
+  int images_per_epoch = 12800;
+  int val_images = 1920;
+  int batch_size = 64;
+  std::string optimizer = "adam";
+  double learning_rate = 1e-3;
+  std::string schedule = "step:4:0.3";
+  double dropout = 0;
+  int warmup_steps = 100;
+  double momentum = 0.9;
+  double weight_decay = 0;
+  std::string checkpoint;
+  std::string log_csv;
+  std::string steps_csv;
+  std::string curves;
+  bool plot_only = false;
+  int checkpoint_every = 100;
+  int log_every = 20;
+  int64_t max_steps = 0;
 
-void RewriteFlagAliases(int* argc, char*** argv) {
-  static std::vector<std::string> storage;
-  static std::vector<char*> pointers;
-  storage.assign(*argv, *argv + *argc);
-  for (size_t i = 1; i < storage.size(); ++i) {
-    std::string& arg = storage[i];
-    if (arg == "--") break;
-    if (arg.rfind('-', 0) != 0) continue;
-    const size_t dashes = arg.rfind("--", 0) == 0 ? 2 : 1;
-    const size_t eq = arg.find('=');
-    const std::string name = arg.substr(
-        dashes, eq == std::string::npos ? std::string::npos : eq - dashes);
-    for (const char* known : kPretrainFlagNames) {
-      if (name == known) {
-        arg = "--pretrain_" + name +
-              (eq == std::string::npos ? "" : arg.substr(eq));
-        break;
-      }
-    }
-  }
-  pointers.clear();
-  for (auto& s : storage) pointers.push_back(s.data());
-  pointers.push_back(nullptr);
-  *argv = pointers.data();
-}
+  void AddFlags(FlagTable* flags);
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
+};
 
-std::atomic<bool> g_stop_requested{false};
-
-// First Ctrl-C: finish the step, write a checkpoint, exit; a second one
-// kills the process (the default action).
-void OnInterrupt(int signal) {
-  g_stop_requested = true;
-  std::signal(signal, SIG_DFL);
+void PretrainCommandOptions::AddFlags(FlagTable* flags) {
+  AddSharedFlag(flags, "out", &out);
+  AddSharedFlag(flags, "seed", &seed);
+  flags->Add("arch", &arch,
+             "Architecture JSON; its last inner_product layer is resized to "
+             "the number of classes (default: data/arch/vggm_small.json of "
+             "the current directory, else of the source tree)");
+  flags->Add("target", &target,
+             "Classification target: instance (CAD instance across all "
+             "categories, 12 x cad_per_class classes), instance_view (CAD "
+             "instance x azimuth bin, 12 x cad_per_class x view_bins) or "
+             "category (12)");
+  flags->Add("view_bins", &view_bins,
+             "instance_view: azimuth bins (of 360 / n degrees, bin 0 centred "
+             "on azimuth 0)");
+  flags->Add("cad_per_class", &cad_per_class,
+             "Procedural CAD instances per class");
+  flags->Add("cad_seed", &cad_seed,
+             "Seed of the procedural CAD instances (posereg render uses 1)");
+  flags->Add("render_size", &render_size,
+             "Side of the rendered image the object box is cropped from");
+  flags->Add("supersample", &supersample,
+             "Anti-aliasing samples per pixel side");
+  flags->Add("uniform_fraction", &uniform_fraction,
+             "Share of viewpoints from the uniform sampler (the rest from "
+             "the real-like sampler)");
+  flags->Add("occlusion", &occlusion, "Probability of occluders");
+  flags->Add("truncation", &truncation, "Probability of truncation");
+  flags->Add("backgrounds", &backgrounds,
+             "Directory of background photos (default: procedural clutter)");
+  flags->Add("context_padding", &context_padding,
+             "Box context on each side, fraction of the box (use the same "
+             "in posereg cache)");
+  flags->Add("box_shift", &box_shift,
+             "Training crops: random box centre shift, fraction of its size");
+  flags->Add("box_scale", &box_scale,
+             "Training crops: box size times exp(U(-s, s))");
+  flags->Add("flip", &flip, "Probability of a horizontal flip");
+  flags->Add("render_threads", &render_threads,
+             "Threads rendering the next batch while the network trains "
+             "(network threads: --threads)");
+  flags->Add("epochs", &epochs, "Epochs");
+  flags->Add("images_per_epoch", &images_per_epoch,
+             "Fresh renders per epoch (a multiple of batch_size)");
+  flags->Add("val_images", &val_images,
+             "Held-out renders (balanced over the 12 categories)");
+  flags->Add("batch_size", &batch_size, "Mini-batch size");
+  flags->Add("optimizer", &optimizer, "adam or sgd (with momentum)");
+  flags->Add("learning_rate", &learning_rate, "Base learning rate");
+  flags->Add("schedule", &schedule,
+             "Rate per epoch: constant | inverse | step:<n>:<gamma>");
+  flags->Add("dropout", &dropout,
+             "Ratio of every dropout layer (negative: the architecture's)");
+  flags->Add("warmup_steps", &warmup_steps,
+             "Linear ramp of the rate over the first steps");
+  flags->Add("momentum", &momentum, "SGD momentum");
+  flags->Add("weight_decay", &weight_decay, "L2 weight decay on weights");
+  flags->Add("checkpoint", &checkpoint,
+             "Checkpoint file (default: <out>.ckpt.h5); an existing one is "
+             "resumed");
+  flags->Add("log_csv", &log_csv, "Per-epoch log (default: <out>.log.csv)");
+  flags->Add("steps_csv", &steps_csv,
+             "Per-log_every-steps log (default: <out>.steps.csv)");
+  flags->Add("curves", &curves,
+             "Training curves PNG (default: <out>.curves.png)");
+  flags->Add("plot_only", &plot_only,
+             "Only redraw the curves PNG from the logs of --out (e.g. of a "
+             "run in progress) and exit");
+  flags->Add("checkpoint_every", &checkpoint_every,
+             "Steps between checkpoints (also at every epoch end)");
+  flags->Add("log_every", &log_every, "Steps per row of the steps log");
+  flags->Add("max_steps", &max_steps,
+             "Stop after this many steps in this run, with a checkpoint to "
+             "resume from (0: no limit)");
 }
 
 int RunPretrain(int argc, char** argv) {
-  RewriteFlagAliases(&argc, &argv);
-  ParseCommandFlags("pretrain", &argc, &argv);
-  if (FLAGS_out.empty())
-    return Fail("pretrain: --out is required (model file)");
-  if (FLAGS_threads < 0)
+  PretrainCommandOptions cmd;
+  ParseCommandOptions("pretrain", argc, argv, &cmd);
+  if (cmd.out.empty()) return Fail("pretrain: --out is required (model file)");
+  if (Common().threads < 0)
     return Fail("pretrain: --threads must be >= 0, got " +
-                std::to_string(FLAGS_threads));
-  if (FLAGS_threads > 0) omp_set_num_threads(FLAGS_threads);
+                std::to_string(Common().threads));
+  if (Common().threads > 0) omp_set_num_threads(Common().threads);
 
   train::PretrainOptions o;
-  o.architecture = FLAGS_pretrain_arch;
+  o.architecture = cmd.arch;
   if (o.architecture.empty()) {
     o.architecture = "data/arch/vggm_small.json";
     if (!util::FileExists(o.architecture))
@@ -163,49 +153,48 @@ int RunPretrain(int argc, char** argv) {
   }
   if (!util::FileExists(o.architecture))
     return Fail("pretrain: --arch: file '" + o.architecture + "' not found");
-  if (!train::ParsePretrainTarget(FLAGS_pretrain_target, &o.target))
-    return Fail("pretrain: --target: unknown value '" + FLAGS_pretrain_target +
+  if (!train::ParsePretrainTarget(cmd.target, &o.target))
+    return Fail("pretrain: --target: unknown value '" + cmd.target +
                 "' (instance, instance_view, category)");
-  o.out = FLAGS_out;
-  o.checkpoint = FLAGS_pretrain_checkpoint;
-  o.log_csv = FLAGS_pretrain_log_csv;
-  o.steps_csv = FLAGS_pretrain_steps_csv;
-  o.curves_png = FLAGS_pretrain_curves;
-  o.cad_per_class = FLAGS_pretrain_cad_per_class;
-  o.view_bins = FLAGS_pretrain_view_bins;
-  o.cad_seed = FLAGS_pretrain_cad_seed;
-  o.render_size = FLAGS_pretrain_render_size;
-  o.supersample = FLAGS_pretrain_supersample;
-  o.uniform_fraction = FLAGS_pretrain_uniform_fraction;
-  o.occlusion_probability = FLAGS_pretrain_occlusion;
-  o.truncation_probability = FLAGS_pretrain_truncation;
-  o.backgrounds_dir = FLAGS_pretrain_backgrounds;
-  o.context_padding = FLAGS_pretrain_context_padding;
-  o.box_shift = FLAGS_pretrain_box_shift;
-  o.box_scale = FLAGS_pretrain_box_scale;
-  o.flip_probability = FLAGS_pretrain_flip;
-  o.render_threads = FLAGS_pretrain_render_threads;
-  o.epochs = FLAGS_pretrain_epochs;
-  o.images_per_epoch = FLAGS_pretrain_images_per_epoch;
-  o.val_images = FLAGS_pretrain_val_images;
-  o.batch_size = FLAGS_pretrain_batch_size;
-  o.optimizer = FLAGS_pretrain_optimizer;
-  o.learning_rate = FLAGS_pretrain_learning_rate;
-  o.schedule = FLAGS_pretrain_schedule;
-  o.warmup_steps = FLAGS_pretrain_warmup_steps;
-  o.dropout = FLAGS_pretrain_dropout;
-  o.momentum = FLAGS_pretrain_momentum;
-  o.weight_decay = FLAGS_pretrain_weight_decay;
-  o.seed = FLAGS_seed;
-  o.checkpoint_every = FLAGS_pretrain_checkpoint_every;
-  o.log_every = FLAGS_pretrain_log_every;
-  o.max_steps = FLAGS_pretrain_max_steps;
-  o.show_progress = !FLAGS_quiet;
-  o.stop_requested = &g_stop_requested;
+  o.out = cmd.out;
+  o.checkpoint = cmd.checkpoint;
+  o.log_csv = cmd.log_csv;
+  o.steps_csv = cmd.steps_csv;
+  o.curves_png = cmd.curves;
+  o.cad_per_class = cmd.cad_per_class;
+  o.view_bins = cmd.view_bins;
+  o.cad_seed = cmd.cad_seed;
+  o.render_size = cmd.render_size;
+  o.supersample = cmd.supersample;
+  o.uniform_fraction = cmd.uniform_fraction;
+  o.occlusion_probability = cmd.occlusion;
+  o.truncation_probability = cmd.truncation;
+  o.backgrounds_dir = cmd.backgrounds;
+  o.context_padding = cmd.context_padding;
+  o.box_shift = cmd.box_shift;
+  o.box_scale = cmd.box_scale;
+  o.flip_probability = cmd.flip;
+  o.render_threads = cmd.render_threads;
+  o.epochs = cmd.epochs;
+  o.images_per_epoch = cmd.images_per_epoch;
+  o.val_images = cmd.val_images;
+  o.batch_size = cmd.batch_size;
+  o.optimizer = cmd.optimizer;
+  o.learning_rate = cmd.learning_rate;
+  o.schedule = cmd.schedule;
+  o.warmup_steps = cmd.warmup_steps;
+  o.dropout = cmd.dropout;
+  o.momentum = cmd.momentum;
+  o.weight_decay = cmd.weight_decay;
+  o.seed = cmd.seed;
+  o.checkpoint_every = cmd.checkpoint_every;
+  o.log_every = cmd.log_every;
+  o.max_steps = cmd.max_steps;
+  o.show_progress = !Common().quiet;
   o.ResolvePaths();
   std::string error;
   if (!o.Check(&error)) return Fail("pretrain: --" + error);
-  if (FLAGS_pretrain_plot_only) {
+  if (cmd.plot_only) {
     std::vector<train::PretrainEpochStats> epochs;
     std::vector<train::PretrainStepLog> steps;
     if (!train::ReadPretrainLogs(o.log_csv, o.steps_csv, &epochs, &steps,
@@ -219,12 +208,14 @@ int RunPretrain(int argc, char** argv) {
     return 0;
   }
 
-  std::signal(SIGINT, OnInterrupt);
-  std::signal(SIGTERM, OnInterrupt);
   train::PretrainResult result;
-  const bool ok = train::Pretrain(o, &result, &error);
-  std::signal(SIGINT, SIG_DFL);
-  std::signal(SIGTERM, SIG_DFL);
+  bool ok;
+  {
+    // First Ctrl-C / SIGTERM: finish the step, write a checkpoint, exit.
+    const StopPolling stop;
+    o.stop_requested = stop.flag();
+    ok = train::Pretrain(o, &result, &error);
+  }
   if (!ok) return Fail("pretrain: " + error);
   if (!result.finished) {
     std::fprintf(stderr,
@@ -233,7 +224,7 @@ int RunPretrain(int argc, char** argv) {
                  static_cast<long long>(result.steps),
                  static_cast<long long>(result.total_steps),
                  o.checkpoint.c_str());
-    return g_stop_requested ? 130 : 0;
+    return StopRequested() ? 130 : 0;
   }
   std::printf(
       "| epoch | train loss | train acc | held-out loss | held-out %s "
@@ -271,6 +262,5 @@ POSEREG_COMMAND(
     "Interrupt (Ctrl-C) and rerun to resume (see docs/pretrain.md).\n"
     "Flags below are listed as --pretrain_<name>; --<name> is accepted too.",
     RunPretrain);
-POSEREG_SHARED_FLAGS("pretrain", "out", "seed");
 
 }  // namespace posereg::apps

@@ -1,39 +1,71 @@
 #include "apps/shared_flags.h"
 
+#include <glog/logging.h>
+
+#include <map>
+
 #include "network/model_file.h"
 
-DEFINE_string(out, "", "Output file or directory");
-DEFINE_string(model, "", "Model file (HDF5, from posereg import or pretrain)");
-DEFINE_string(cache, "", "Feature cache (HDF5, from posereg cache)");
-DEFINE_string(val_cache, "", "Validation feature cache (HDF5)");
-DEFINE_string(heads, "", "Pose heads file (HDF5, from posereg fit)");
-// Dataset objects and their crops (cache, finetune: the crops must be made
-// the same way in both).
-DEFINE_string(split, "",
-              "Split expression, e.g. imagenet_train or pascal_train+"
-              "imagenet_train (default: the --filter's own splits for paper "
-              "and vk, every record for viewpoint)");
-DEFINE_string(filter, "viewpoint",
-              "Object rules: viewpoint (any object with a viewpoint; coarse "
-              "views with theta = 0), paper (no truncated/occluded), vk (the "
-              "V&K test rules)");
-DEFINE_string(classes, "all", "Comma-separated class names, or 'all'");
-DEFINE_double(context_padding, 0,
-              "Fraction of the box width/height added on each side before "
-              "resizing (R-CNN's 16 px of 227: 0.082; default: the model's "
-              "recorded training crop, else 0)");
-DEFINE_string(layer, "fc6", "Feature layer of the network");
-DEFINE_uint64(seed, 1, "Random seed");
-
 namespace posereg::apps {
+namespace {
 
-double ContextPaddingFor(const std::string& model_path) {
-  gflags::CommandLineFlagInfo info;
-  if (gflags::GetCommandLineFlagInfo("context_padding", &info) &&
-      !info.is_default) {
-    return FLAGS_context_padding;
-  }
-  double padding = FLAGS_context_padding;
+const std::string& Description(const std::string& name) {
+  static const std::map<std::string, std::string> descriptions = {
+      {"out", "Output file or directory"},
+      {"model", "Model file (HDF5, from posereg import or pretrain)"},
+      {"cache", "Feature cache (HDF5, from posereg cache)"},
+      {"val_cache", "Validation feature cache (HDF5)"},
+      {"heads", "Pose heads file (HDF5, from posereg fit)"},
+      {"dataset",
+       "Dataset directory: PASCAL3D+ layout (Annotations/, Image_sets/, ...) "
+       "or a directory holding voc12val_records.mat"},
+      // Dataset objects and their crops (cache, finetune: the crops must be
+      // made the same way in both).
+      {"split",
+       "Split expression, e.g. imagenet_train or pascal_train+imagenet_train "
+       "(default: the --filter's own splits for paper and vk, every record "
+       "for viewpoint)"},
+      {"filter",
+       "Object rules: viewpoint (any object with a viewpoint; coarse views "
+       "with theta = 0), paper (no truncated/occluded), vk (the V&K test "
+       "rules)"},
+      {"classes", "Comma-separated class names, or 'all'"},
+      {"layer", "Feature layer of the network"},
+      {"seed", "Random seed"},
+      {"float16", "Store /features as float16"},
+  };
+  const auto it = descriptions.find(name);
+  CHECK(it != descriptions.end()) << "no shared flag --" << name;
+  return it->second;
+}
+
+}  // namespace
+
+void AddSharedFlag(FlagTable* flags, const std::string& name,
+                   std::string* field) {
+  flags->Add(name, field, Description(name));
+}
+
+void AddSharedFlag(FlagTable* flags, const std::string& name, uint64_t* field) {
+  flags->Add(name, field, Description(name));
+}
+
+void AddSharedFlag(FlagTable* flags, const std::string& name, bool* field) {
+  flags->Add(name, field, Description(name));
+}
+
+void AddContextPaddingFlag(FlagTable* flags, std::optional<double>* field) {
+  flags->Add("context_padding", field,
+             "Fraction of the box width/height added on each side before "
+             "resizing (R-CNN's 16 px of 227: 0.082; default: the model's "
+             "recorded training crop, else 0)",
+             "0");
+}
+
+double ContextPaddingFor(const std::optional<double>& given,
+                         const std::string& model_path) {
+  if (given.has_value()) return *given;
+  double padding = 0;
   RecordedContextPadding(model_path, &padding);
   return padding;
 }

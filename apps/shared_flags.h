@@ -1,34 +1,34 @@
-// Flags shared by several commands (see POSEREG_SHARED_FLAGS in command.h).
+// Flags that several commands take, each described once here: a command's
+// AddFlags binds one to its own field with AddSharedFlag(flags, "out",
+// &out), and the field's initial value is its default.
 #ifndef POSEREG_APPS_SHARED_FLAGS_H_
 #define POSEREG_APPS_SHARED_FLAGS_H_
 
-#include <gflags/gflags.h>
-
-DECLARE_string(out);
-DECLARE_string(model);
-DECLARE_string(cache);
-DECLARE_string(val_cache);
-DECLARE_string(heads);
-// Defined in stats_command.cc (its first flag; see tests/apps/cli_test.cc),
-// accepted by cache and finetune too.
-DECLARE_string(dataset);
-DECLARE_string(split);
-DECLARE_string(filter);
-DECLARE_string(classes);
-DECLARE_double(context_padding);
-DECLARE_string(layer);
-DECLARE_uint64(seed);
-
+#include <cstdint>
+#include <optional>
 #include <string>
+
+#include "apps/flags.h"
 
 namespace posereg::apps {
 
-// The crop's context padding for `model_path`: --context_padding when given
-// on the command line, else the model's recorded
+// name: out, model, cache, val_cache, heads, dataset, split, filter,
+// classes, layer (strings), seed (uint64), float16 (bool); any other name is
+// a programming error.
+void AddSharedFlag(FlagTable* flags, const std::string& name,
+                   std::string* field);
+void AddSharedFlag(FlagTable* flags, const std::string& name, uint64_t* field);
+void AddSharedFlag(FlagTable* flags, const std::string& name, bool* field);
+// --context_padding: unset unless given (ContextPaddingFor).
+void AddContextPaddingFlag(FlagTable* flags, std::optional<double>* field);
+
+// The crop's context padding for `model_path`: `given` when set (the
+// command line's --context_padding), else the model's recorded
 // /preprocessing context_padding (the crop it was trained on, e.g. 0.1 for
 // posereg pretrain's models), else 0. A model file that cannot be read gives
 // 0 here; the command's own model loading reports that error.
-double ContextPaddingFor(const std::string& model_path);
+double ContextPaddingFor(const std::optional<double>& given,
+                         const std::string& model_path);
 
 // The model file's recorded /preprocessing context_padding into *padding;
 // false (and *padding unchanged) when the file cannot be read or records

@@ -2,42 +2,16 @@
 // PASCAL3D+ layout (docs/dataset_layout.md): Table 3 (images per category
 // per split) and Table 4 (Cost1, Cost2 between training and test poses;
 // definitions in src/data/viewpoint_stats.h).
-#include <gflags/gflags.h>
-
 #include <iostream>
 #include <sstream>
 #include <string>
 #include <vector>
 
 #include "apps/command.h"
+#include "apps/shared_flags.h"
 #include "src/data/dataset.h"
 #include "src/data/viewpoint_stats.h"
 #include "src/util/atomic_file.h"
-
-DEFINE_string(dataset, "",
-              "Dataset directory: PASCAL3D+ layout (Annotations/, "
-              "Image_sets/, ...) or a directory holding voc12val_records.mat");
-DEFINE_string(train_split, "",
-              "Comma-separated training split expressions for Table 4, each "
-              "a '+'-joined union, e.g. pascal_train,pascal_train+imagenet_"
-              "train (default: pascal_train+imagenet_train+imagenet_val, "
-              "leaving out the parts the dataset lacks)");
-DEFINE_string(test_split, "", "Test split for Table 4 (default: pascal_val)");
-DEFINE_string(count_splits, "",
-              "Comma-separated splits for Table 3 (default: every "
-              "<source>_<set> split of the dataset)");
-DEFINE_double(epsilon, 0.1, "Cost2 radius in radians");
-DEFINE_string(train_filter, "paper",
-              "Rules for training objects: paper (viewpoint, not truncated, "
-              "not occluded), vk (the V&K test rules) or viewpoint (any "
-              "object with a viewpoint)");
-DEFINE_string(test_filter, "vk",
-              "Rules for test objects: vk (viewpoint, not difficult/"
-              "truncated/occluded, angles not all zero), paper or viewpoint");
-DEFINE_string(out_json, "", "Also write the tables as JSON to this file");
-DEFINE_bool(fail_on_bad_file, false,
-            "Stop at the first unreadable annotation file instead of "
-            "counting and skipping it");
 
 namespace posereg::apps {
 namespace {
@@ -54,56 +28,99 @@ std::vector<std::string> SplitCommas(const std::string& list) {
 
 struct StatsCommandOptions {
   std::string dataset;
+  std::string train_split;
+  std::string test_split;
+  std::string count_splits;
+  double epsilon = 0.1;
+  std::string train_filter = "paper";
+  std::string test_filter = "vk";
+  std::string out_json;
+  bool fail_on_bad_file = false;
+
+  void AddFlags(FlagTable* flags);
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
+};
+
+void StatsCommandOptions::AddFlags(FlagTable* flags) {
+  AddSharedFlag(flags, "dataset", &dataset);
+  flags->Add("train_split", &train_split,
+             "Comma-separated training split expressions for Table 4, each "
+             "a '+'-joined union, e.g. pascal_train,pascal_train+imagenet_"
+             "train (default: pascal_train+imagenet_train+imagenet_val, "
+             "leaving out the parts the dataset lacks)");
+  flags->Add("test_split", &test_split,
+             "Test split for Table 4 (default: pascal_val)");
+  flags->Add("count_splits", &count_splits,
+             "Comma-separated splits for Table 3 (default: every "
+             "<source>_<set> split of the dataset)");
+  flags->Add("epsilon", &epsilon, "Cost2 radius in radians");
+  flags->Add("train_filter", &train_filter,
+             "Rules for training objects: paper (viewpoint, not truncated, "
+             "not occluded), vk (the V&K test rules) or viewpoint (any "
+             "object with a viewpoint)");
+  flags->Add("test_filter", &test_filter,
+             "Rules for test objects: vk (viewpoint, not difficult/"
+             "truncated/occluded, angles not all zero), paper or viewpoint");
+  flags->Add("out_json", &out_json,
+             "Also write the tables as JSON to this file");
+  flags->Add("fail_on_bad_file", &fail_on_bad_file,
+             "Stop at the first unreadable annotation file instead of "
+             "counting and skipping it");
+}
+
+// The flags, checked and converted.
+struct StatsRun {
+  std::string dataset;
   std::string out_json;
   data::StatsOptions stats;
   bool fail_on_bad_file = false;
 
   // Builds the options from the flags; false with *error on bad values.
-  bool FromFlags(std::string* error) {
-    dataset = FLAGS_dataset;
-    out_json = FLAGS_out_json;
-    fail_on_bad_file = FLAGS_fail_on_bad_file;
+  bool FromFlags(const StatsCommandOptions& cmd, std::string* error) {
+    dataset = cmd.dataset;
+    out_json = cmd.out_json;
+    fail_on_bad_file = cmd.fail_on_bad_file;
     if (dataset.empty()) {
       *error = "--dataset is required (see 'posereg stats --help')";
       return false;
     }
-    if (!data::SampleFilterByName(FLAGS_train_filter, &stats.train_filter)) {
-      *error = "--train_filter='" + FLAGS_train_filter +
+    if (!data::SampleFilterByName(cmd.train_filter, &stats.train_filter)) {
+      *error = "--train_filter='" + cmd.train_filter +
                "' is not one of paper, vk, viewpoint";
       return false;
     }
-    if (!data::SampleFilterByName(FLAGS_test_filter, &stats.test_filter)) {
-      *error = "--test_filter='" + FLAGS_test_filter +
+    if (!data::SampleFilterByName(cmd.test_filter, &stats.test_filter)) {
+      *error = "--test_filter='" + cmd.test_filter +
                "' is not one of paper, vk, viewpoint";
       return false;
     }
-    if (!(FLAGS_epsilon > 0)) {
-      *error = "--epsilon=" + std::to_string(FLAGS_epsilon) +
+    if (!(cmd.epsilon > 0)) {
+      *error = "--epsilon=" + std::to_string(cmd.epsilon) +
                " must be a positive number of radians";
       return false;
     }
-    stats.epsilon = FLAGS_epsilon;
+    stats.epsilon = cmd.epsilon;
     // Explicit splits must exist; the defaults adapt to the dataset.
-    stats.lenient_splits =
-        FLAGS_train_split.empty() && FLAGS_test_split.empty();
-    if (!FLAGS_train_split.empty()) {
-      stats.train_splits = SplitCommas(FLAGS_train_split);
+    stats.lenient_splits = cmd.train_split.empty() && cmd.test_split.empty();
+    if (!cmd.train_split.empty()) {
+      stats.train_splits = SplitCommas(cmd.train_split);
       if (stats.train_splits.empty()) {
-        *error = "--train_split='" + FLAGS_train_split + "' names no split";
+        *error = "--train_split='" + cmd.train_split + "' names no split";
         return false;
       }
     }
-    if (!FLAGS_test_split.empty()) stats.test_split = FLAGS_test_split;
-    stats.count_splits = SplitCommas(FLAGS_count_splits);
+    if (!cmd.test_split.empty()) stats.test_split = cmd.test_split;
+    stats.count_splits = SplitCommas(cmd.count_splits);
     return true;
   }
 };
 
 int RunStats(int argc, char** argv) {
-  ParseCommandFlags("stats", &argc, &argv);
-  StatsCommandOptions options;
+  StatsCommandOptions cmd;
+  ParseCommandOptions("stats", argc, argv, &cmd);
+  StatsRun options;
   std::string error;
-  if (!options.FromFlags(&error)) return Fail(error);
+  if (!options.FromFlags(cmd, &error)) return Fail(error);
 
   data::DatasetOptions dataset_options;
   dataset_options.fail_on_bad_file = options.fail_on_bad_file;

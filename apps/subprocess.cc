@@ -5,8 +5,11 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cerrno>
 #include <cstdio>
 #include <iostream>
+
+#include "apps/stop_signal.h"
 
 namespace posereg::apps {
 
@@ -23,6 +26,10 @@ int RunSubcommand(const std::vector<std::string>& args,
   const pid_t pid = ::fork();
   if (pid < 0) return -1;
   if (pid == 0) {
+    // Its own process group, so that a terminal's Ctrl-C reaches only this
+    // process, which forwards it once (the child would otherwise see it
+    // twice and take the second as "kill now").
+    ::setpgid(0, 0);
     if (!log_path.empty()) {
       const int fd =
           ::open(log_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
@@ -37,9 +44,15 @@ int RunSubcommand(const std::vector<std::string>& args,
     std::perror("posereg: exec");
     ::_exit(127);
   }
+  SetForwardingChild(pid);
   int status = 0;
   struct rusage usage {};
-  if (::wait4(pid, &status, 0, &usage) < 0) return -1;
+  pid_t waited;
+  do {
+    waited = ::wait4(pid, &status, 0, &usage);
+  } while (waited < 0 && errno == EINTR);  // a forwarded signal
+  SetForwardingChild(0);
+  if (waited < 0) return -1;
   if (peak_memory_mb)
     *peak_memory_mb = usage.ru_maxrss / 1024.0;  // kB on Linux
   return WIFEXITED(status) ? WEXITSTATUS(status) : -1;

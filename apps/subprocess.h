@@ -14,7 +14,9 @@ namespace posereg::apps {
 // log_path, the child's stdout and stderr go to that file (truncated);
 // otherwise they are this process's. Returns the exit status (-1 if the
 // child did not exit normally or could not start); *peak_memory_mb (may be
-// null) gets the child's max RSS.
+// null) gets the child's max RSS. SIGINT and SIGTERM that arrive meanwhile
+// go to the child (apps/stop_signal.h); the caller then finds
+// StopRequested() and stops after it.
 int RunSubcommand(const std::vector<std::string>& args,
                   const std::string& log_path,
                   double* peak_memory_mb = nullptr);

@@ -5,8 +5,6 @@
 // with A, B, c, d drawn from --embedding_seed. A training and a validation
 // cache share the rotation-to-feature map when they share --embedding_seed
 // and differ in their samples when their --sample_seed differs.
-#include <gflags/gflags.h>
-
 #include <cmath>
 #include <cstdio>
 #include <set>
@@ -20,27 +18,47 @@
 #include "src/features/feature_cache.h"
 #include "src/features/synthetic_cache.h"
 
-DEFINE_string(class_names, "car,chair", "Comma-separated class names");
-DEFINE_int32(samples_per_class, 200, "Samples per class");
-DEFINE_int32(feature_dim, 128,
-             "Feature dimension D (4096 for FC6-sized features)");
-DEFINE_int32(embedding_dim, 64,
-             "Width H of the random embedding tanh(B vec(R) + c)");
-DEFINE_double(noise_sigma, 0.01,
-              "Standard deviation of the additive feature noise");
-DEFINE_bool(uniform_rotations, false,
-            "Rotations uniform on SO(3) instead of PASCAL3D+-like viewpoints");
-DEFINE_bool(mirror_pairs, false,
-            "Follow every sample by its mirror image's (as --augment=flip)");
-DEFINE_uint64(
-    embedding_seed, 1,
-    "Seed of the rotation-to-feature map (share it between train and val)");
-DEFINE_uint64(sample_seed, 2, "Seed of the rotations and the noise");
-// Defined by `cache` (apps/cache_command.cc), with the same meaning.
-DECLARE_bool(float16);
-
 namespace posereg::apps {
 namespace {
+
+struct SynthCacheCommandOptions {
+  std::string out;
+  bool float16 = false;
+  std::string class_names = "car,chair";
+  int samples_per_class = 200;
+  int feature_dim = 128;
+  int embedding_dim = 64;
+  double noise_sigma = 0.01;
+  bool uniform_rotations = false;
+  bool mirror_pairs = false;
+  uint64_t embedding_seed = 1;
+  uint64_t sample_seed = 2;
+
+  void AddFlags(FlagTable* flags);
+  nlohmann::json ToJson() const { return FlagsToJson(*this); }
+};
+
+void SynthCacheCommandOptions::AddFlags(FlagTable* flags) {
+  AddSharedFlag(flags, "out", &out);
+  AddSharedFlag(flags, "float16", &float16);
+  flags->Add("class_names", &class_names, "Comma-separated class names");
+  flags->Add("samples_per_class", &samples_per_class, "Samples per class");
+  flags->Add("feature_dim", &feature_dim,
+             "Feature dimension D (4096 for FC6-sized features)");
+  flags->Add("embedding_dim", &embedding_dim,
+             "Width H of the random embedding tanh(B vec(R) + c)");
+  flags->Add("noise_sigma", &noise_sigma,
+             "Standard deviation of the additive feature noise");
+  flags->Add("uniform_rotations", &uniform_rotations,
+             "Rotations uniform on SO(3) instead of PASCAL3D+-like viewpoints");
+  flags->Add("mirror_pairs", &mirror_pairs,
+             "Follow every sample by its mirror image's (as --augment=flip)");
+  flags->Add(
+      "embedding_seed", &embedding_seed,
+      "Seed of the rotation-to-feature map (share it between train and val)");
+  flags->Add("sample_seed", &sample_seed,
+             "Seed of the rotations and the noise");
+}
 
 std::vector<std::string> SplitNames(const std::string& text) {
   std::vector<std::string> names;
@@ -51,60 +69,61 @@ std::vector<std::string> SplitNames(const std::string& text) {
 }
 
 int RunSynthCache(int argc, char** argv) {
-  ParseCommandFlags("synth-cache", &argc, &argv);
-  if (FLAGS_out.empty())
+  SynthCacheCommandOptions cmd;
+  ParseCommandOptions("synth-cache", argc, argv, &cmd);
+  if (cmd.out.empty())
     return Fail("synth-cache: --out is required (the cache file to write)");
   features::SyntheticCacheOptions o;
-  o.class_names = SplitNames(FLAGS_class_names);
+  o.class_names = SplitNames(cmd.class_names);
   std::set<std::string> seen;
   if (o.class_names.empty()) return Fail("synth-cache: --class_names is empty");
   for (const std::string& name : o.class_names) {
     if (name.empty()) {
       return Fail("synth-cache: --class_names: empty name in '" +
-                  FLAGS_class_names + "'");
+                  cmd.class_names + "'");
     }
     if (!seen.insert(name).second) {
       return Fail("synth-cache: --class_names: '" + name + "' appears twice");
     }
   }
-  if (FLAGS_samples_per_class < 1) {
+  if (cmd.samples_per_class < 1) {
     return Fail("synth-cache: --samples_per_class must be >= 1, got " +
-                std::to_string(FLAGS_samples_per_class));
+                std::to_string(cmd.samples_per_class));
   }
-  if (FLAGS_feature_dim < 1) {
+  if (cmd.feature_dim < 1) {
     return Fail("synth-cache: --feature_dim must be >= 1, got " +
-                std::to_string(FLAGS_feature_dim));
+                std::to_string(cmd.feature_dim));
   }
-  if (FLAGS_embedding_dim < 1) {
+  if (cmd.embedding_dim < 1) {
     return Fail("synth-cache: --embedding_dim must be >= 1, got " +
-                std::to_string(FLAGS_embedding_dim));
+                std::to_string(cmd.embedding_dim));
   }
-  if (!std::isfinite(FLAGS_noise_sigma) || FLAGS_noise_sigma < 0) {
+  if (!std::isfinite(cmd.noise_sigma) || cmd.noise_sigma < 0) {
     return Fail(
         "synth-cache: --noise_sigma must be a finite number >= 0, got " +
-        std::to_string(FLAGS_noise_sigma));
+        std::to_string(cmd.noise_sigma));
   }
-  o.samples_per_class = FLAGS_samples_per_class;
-  o.feature_dim = FLAGS_feature_dim;
-  o.hidden_dim = FLAGS_embedding_dim;
-  o.noise_sigma = FLAGS_noise_sigma;
-  o.uniform_rotations = FLAGS_uniform_rotations;
-  o.mirror_pairs = FLAGS_mirror_pairs;
-  o.embedding_seed = FLAGS_embedding_seed;
-  o.sample_seed = FLAGS_sample_seed;
+  o.samples_per_class = cmd.samples_per_class;
+  o.feature_dim = cmd.feature_dim;
+  o.hidden_dim = cmd.embedding_dim;
+  o.noise_sigma = cmd.noise_sigma;
+  o.uniform_rotations = cmd.uniform_rotations;
+  o.mirror_pairs = cmd.mirror_pairs;
+  o.embedding_seed = cmd.embedding_seed;
+  o.sample_seed = cmd.sample_seed;
   try {
     features::FeatureCache cache = features::MakeSyntheticCache(o);
-    cache.metadata.float16 = FLAGS_float16;
+    cache.metadata.float16 = cmd.float16;
     // Written under <out>.partial and renamed when complete.
-    features::WriteFeatureCache(FLAGS_out, cache);
+    features::WriteFeatureCache(cmd.out, cache);
     std::printf("wrote %s: %lld samples (%zu %s x %d%s), %d-dim %s features\n",
-                FLAGS_out.c_str(), static_cast<long long>(cache.num_samples),
+                cmd.out.c_str(), static_cast<long long>(cache.num_samples),
                 o.class_names.size(),
                 o.class_names.size() == 1 ? "class" : "classes",
                 o.samples_per_class, o.mirror_pairs ? " x 2 mirrored" : "",
-                o.feature_dim, FLAGS_float16 ? "float16" : "float32");
+                o.feature_dim, cmd.float16 ? "float16" : "float32");
   } catch (const std::exception& e) {
-    return Fail("synth-cache: cannot write " + FLAGS_out + ": " + e.what());
+    return Fail("synth-cache: cannot write " + cmd.out + ": " + e.what());
   }
   return 0;
 }
@@ -119,6 +138,5 @@ POSEREG_COMMAND(
     "[--samples_per_class=200] [--feature_dim=128] [--embedding_seed=1] "
     "[--sample_seed=2]",
     RunSynthCache);
-POSEREG_SHARED_FLAGS("synth-cache", "out", "float16");
 
 }  // namespace posereg::apps

@@ -5,6 +5,22 @@
 #include "ceres/jet.h"
 
 namespace posereg::cost_functions {
+
+const char* RotationParamName(RotationParam param) {
+  return param == RotationParam::kAxisAngle ? "axis_angle" : "quaternion";
+}
+
+bool ParseRotationParam(const std::string& name, RotationParam* param) {
+  for (RotationParam p :
+       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+    if (name == RotationParamName(p)) {
+      *param = p;
+      return true;
+    }
+  }
+  return false;
+}
+
 namespace {
 
 // loss = |r(pred)| with r the Log residual, gradient = (dr/dpred)^T r / |r|;

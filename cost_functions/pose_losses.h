@@ -15,6 +15,7 @@
 #define POSEREG_COST_FUNCTIONS_POSE_LOSSES_H_
 
 #include <cmath>
+#include <string>
 
 #include "src/so3/distance.h"
 #include "src/so3/rotation.h"
@@ -26,6 +27,12 @@ enum class RotationParam {
   kAxisAngle,   // 3 outputs w, R = Exp(w)
   kQuaternion,  // 4 outputs (w, x, y, z), R = R(q / |q|)
 };
+
+// The one spelling of each parameterisation, in flags and in heads files:
+// "axis_angle", "quaternion". Parse refuses any other name (false, *param
+// unchanged).
+const char* RotationParamName(RotationParam param);
+bool ParseRotationParam(const std::string& name, RotationParam* param);
 
 // Number of network outputs of a parameterisation (3 or 4).
 constexpr int NumOutputs(RotationParam param) {

@@ -24,6 +24,7 @@
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
 #include "src/util/openmp_wait_policy.h"
+#include "src/util/options_fingerprint.h"
 #include "src/util/pipeline.h"
 #include "src/util/progress.h"
 
@@ -148,6 +149,9 @@ struct RunIdentity {
   CacheMetadata metadata;
   std::map<std::string, std::string> strings;  // split, filter, ...
   std::map<std::string, int64_t> integers;     // shard_index, ...
+  // The options' fingerprint (attribute `options`; null in files written
+  // before it existed).
+  nlohmann::json options;
 };
 
 // The identity stored in an open cache file (finished or partial).
@@ -165,6 +169,10 @@ RunIdentity ReadIdentity(const util::HdfFile& file,
   for (const std::string& key : integer_keys) {
     id.integers[key] =
         file.HasAttribute("/", key) ? file.GetIntAttribute("/", key) : -1;
+  }
+  if (file.HasAttribute("/", "options")) {
+    id.options = nlohmann::json::parse(file.GetStringAttribute("/", "options"),
+                                       nullptr, /*allow_exceptions=*/false);
   }
   return id;
 }
@@ -225,6 +233,11 @@ std::string CompareIdentity(const RunIdentity& stored, const RunIdentity& now,
              std::to_string(value) + " now";
     }
   }
+  // Last, so that the settings above keep their own messages.
+  if (stored.options != now.options) {
+    if (!stored.options.is_object()) return "options: not stored in the file";
+    return "options: " + util::FirstDifference(stored.options, now.options);
+  }
   return "";
 }
 
@@ -233,6 +246,8 @@ void WriteIdentity(util::HdfFile& file, const RunIdentity& id) {
     file.SetAttribute("/", key, value);
   for (const auto& [key, value] : id.integers)
     file.SetAttribute("/", key, value);
+  if (!id.options.is_null())
+    file.SetAttribute("/", "options", id.options.dump());
 }
 
 bool ReadCountsAttribute(const util::HdfFile& file, const std::string& key,
@@ -347,6 +362,45 @@ bool LoadFeatureModel(const CacheBuildOptions& o, ModelInfo* info,
 }  // namespace
 
 // ---------------------------------------------------------------- options
+
+nlohmann::json CacheBuildOptions::ToJson() const {
+  return {
+      {"dataset", dataset},
+      {"split", split},
+      {"filter", filter},
+      {"class_ids", class_ids},
+      {"model", model},
+      {"layer", layer},
+      {"out", out},
+      {"sampling", sampling.ToJson()},
+      {"crop_size", crop_size},
+      {"batch_size", batch_size},
+      {"prefetch_batches", prefetch_batches},
+      {"shard_index", shard_index},
+      {"num_shards", num_shards},
+      {"float16", float16},
+      {"chunk_rows", chunk_rows},
+      {"max_batches", max_batches},
+      {"threads", threads},
+      {"input_nice", input_nice},
+      {"show_progress", show_progress},
+  };
+}
+
+const std::vector<std::string>& CacheBuildOptions::NonResultFields() {
+  // dataset and model are paths: the identity fingerprints what they hold
+  // (objects_fingerprint, model_fingerprint). A resumed run keeps the
+  // partial file's batch_size. shard_index and num_shards have identity
+  // entries of their own (cache-merge joins shards that differ in the one,
+  // and its output says num_shards 1, as the unsharded run's). The rest is
+  // where the file goes, its HDF5 chunking, this invocation's budget, and
+  // how the work is scheduled and shown.
+  static const std::vector<std::string> fields = {
+      "dataset",          "model",      "out",        "batch_size",
+      "shard_index",      "num_shards", "chunk_rows", "max_batches",
+      "prefetch_batches", "threads",    "input_nice", "show_progress"};
+  return fields;
+}
 
 std::string CacheBuildOptions::Check() const {
   if (dataset.empty()) return "--dataset is required";
@@ -651,6 +705,7 @@ class CacheRun {
     identity_.integers["shard_index"] = options_.shard_index;
     identity_.integers["num_shards"] = options_.num_shards;
     identity_.integers["objects_total"] = report_->objects_total;
+    identity_.options = util::ResultFingerprint(options_);
     return true;
   }
 

@@ -41,6 +41,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <utility>
 #include <vector>
@@ -84,6 +85,12 @@ struct CacheBuildOptions {
 
   // Empty when valid, else one line naming the option and value.
   std::string Check() const;
+  // Every field but stop, by its name (a new field goes here too: the
+  // partial and finished files' fingerprint is this JSON,
+  // src/util/options_fingerprint.h; they keep it as attribute `options`).
+  nlohmann::json ToJson() const;
+  // Fields of ToJson() that do not change the cache's rows.
+  static const std::vector<std::string>& NonResultFields();
 };
 
 enum class BuildOutcome {

@@ -22,6 +22,7 @@
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
+#include "src/util/options_fingerprint.h"
 #include "src/util/progress.h"
 
 namespace posereg::train {
@@ -42,19 +43,12 @@ struct Sample {
   int head = 0;  // index into the model's heads
 };
 
-// The settings that change the result, so that a checkpoint from other
-// settings is not resumed.
+// The options' fingerprint (src/util/options_fingerprint.h) and the number
+// of training crops, so that a checkpoint from other settings is not resumed.
 std::string Fingerprint(const FinetuneOptions& o, int64_t samples) {
-  std::ostringstream s;
-  s << o.dataset << "|" << o.split << "|" << o.val_split << "|" << o.keep_best
-    << "|" << o.filter << "|" << o.model << "|"
-    << o.heads << "|" << o.context_padding << "|" << o.epochs << "|"
-    << o.batch_size << "|" << o.optimizer << "|" << o.learning_rate << "|"
-    << o.schedule << "|" << o.feature_lr_scale << "|" << o.momentum << "|"
-    << o.weight_decay << "|" << o.rescale_heads << "|" << o.flip << "|" << o.seed << "|" << o.max_objects
-    << "|" << samples;
-  for (int c : o.class_ids) s << "|c" << c;
-  return s.str();
+  nlohmann::json j = util::ResultFingerprint(o);
+  j["samples"] = samples;
+  return j.dump();
 }
 
 // A batch: sample indices of one head and whether each is mirrored.
@@ -129,6 +123,42 @@ template double WeightedGeodesicLoss<double>(RotationParam,
                                              const std::vector<RotationTarget>&,
                                              const std::vector<double>&,
                                              network::TensorT<double>*);
+
+nlohmann::json FinetuneOptions::ToJson() const {
+  return {
+      {"dataset", dataset},
+      {"split", split},
+      {"filter", filter},
+      {"class_ids", class_ids},
+      {"model", model},
+      {"heads", heads},
+      {"out_dir", out_dir},
+      {"context_padding", context_padding},
+      {"epochs", epochs},
+      {"batch_size", batch_size},
+      {"optimizer", optimizer},
+      {"learning_rate", learning_rate},
+      {"schedule", schedule},
+      {"feature_lr_scale", feature_lr_scale},
+      {"momentum", momentum},
+      {"weight_decay", weight_decay},
+      {"rescale_heads", rescale_heads},
+      {"flip", flip},
+      {"seed", seed},
+      {"max_objects", max_objects},
+      {"max_epochs_this_run", max_epochs_this_run},
+      {"show_progress", show_progress},
+      {"val_split", val_split},
+      {"keep_best", keep_best},
+  };
+}
+
+const std::vector<std::string>& FinetuneOptions::NonResultFields() {
+  // Where the outputs go, and this invocation's epoch budget and display.
+  static const std::vector<std::string> fields = {
+      "out_dir", "max_epochs_this_run", "show_progress"};
+  return fields;
+}
 
 bool FinetuneOptions::Check(std::string* error) const {
   auto fail = [&](const std::string& m) {
@@ -700,8 +730,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     result->model_path = o.out_dir + "/model.h5";
     result->heads_path = o.out_dir + "/heads.h5";
     network::ModelMetadata out_metadata = metadata;
-    out_metadata.source =
-        "posereg finetune of " + o.model + " with heads " + o.heads;
+    out_metadata.source = "posereg finetune of " + o.model + " with heads " +
+                          o.heads + ", settings " + fingerprint;
     if (!network::SaveModel(result->model_path, *feature_net, out_metadata,
                             error))
       return false;

@@ -38,6 +38,7 @@
 
 #include <atomic>
 #include <cstdint>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <vector>
 
@@ -87,6 +88,12 @@ struct FinetuneOptions {
   bool keep_best = true;
 
   bool Check(std::string* error) const;
+  // Every field above but stop_requested, by its name (a new field goes
+  // here too: the checkpoint's fingerprint is this JSON,
+  // src/util/options_fingerprint.h).
+  nlohmann::json ToJson() const;
+  // Fields of ToJson() that do not change the fine-tuned weights.
+  static const std::vector<std::string>& NonResultFields();
 };
 
 struct FinetuneEpoch {

@@ -42,4 +42,15 @@ Eigen::Matrix3d FuseWithMirror(const Eigen::Matrix3d& direct,
   return result.rotation;
 }
 
+std::vector<eval::PosePrediction> FuseMirrorPredictions(
+    const std::vector<eval::PosePrediction>& predictions,
+    const std::vector<MirrorPair>& pairs) {
+  std::vector<eval::PosePrediction> fused = DirectRows(predictions, pairs);
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    fused[k].rotation = FuseWithMirror(predictions[pairs[k].direct].rotation,
+                                       predictions[pairs[k].mirrored].rotation);
+  }
+  return fused;
+}
+
 }  // namespace posereg::train

@@ -13,6 +13,7 @@
 #include <cstdint>
 #include <vector>
 
+#include "src/eval/metrics.h"
 #include "src/features/feature_cache.h"
 
 namespace posereg::train {
@@ -36,6 +37,24 @@ std::vector<MirrorPair> FindMirrorPairs(const features::FeatureCache& cache);
 // prediction made on the mirror image.
 Eigen::Matrix3d FuseWithMirror(const Eigen::Matrix3d& direct,
                                const Eigen::Matrix3d& mirrored);
+
+// The direct samples' rows of a per-sample vector (predictions, ground
+// truth), one per pair, in the pairs' order.
+template <typename Row>
+std::vector<Row> DirectRows(const std::vector<Row>& all,
+                            const std::vector<MirrorPair>& pairs) {
+  std::vector<Row> rows;
+  rows.reserve(pairs.size());
+  for (const MirrorPair& pair : pairs) rows.push_back(all[pair.direct]);
+  return rows;
+}
+
+// Flip test-time augmentation of a cache's predictions: one prediction per
+// pair, the direct sample's with its rotation fused with the mirror's
+// (FuseWithMirror).
+std::vector<eval::PosePrediction> FuseMirrorPredictions(
+    const std::vector<eval::PosePrediction>& predictions,
+    const std::vector<MirrorPair>& pairs);
 
 }  // namespace posereg::train
 

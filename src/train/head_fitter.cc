@@ -11,6 +11,7 @@
 #include <limits>
 #include <numeric>
 #include <random>
+#include <sstream>
 #include <stdexcept>
 
 #include "cost_functions/rotation_averaging.h"
@@ -21,6 +22,7 @@
 #include "src/train/fit_log.h"
 #include "src/util/atomic_file.h"
 #include "src/util/csv.h"
+#include "src/util/options_fingerprint.h"
 
 namespace posereg::train {
 namespace {
@@ -33,18 +35,6 @@ using Clock = std::chrono::steady_clock;
 
 double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
-}
-
-// MedErr and Acc@pi/6 of the head (inference mode) on a class's data.
-eval::CategoryMetrics Evaluate(network::Network* head, RotationParam param,
-                               const ClassData& data, int chunk) {
-  const std::vector<Eigen::Matrix3d> predicted = PredictRotations(
-      head, param, data.data.features, data.data.num_samples, chunk);
-  std::vector<double> errors(predicted.size());
-  for (size_t i = 0; i < predicted.size(); ++i) {
-    errors[i] = eval::GeodesicErrorDegrees(predicted[i], data.rotations[i]);
-  }
-  return eval::ComputeCategoryMetrics(errors);
 }
 
 network::ParameterT<float>* RequireParameter(network::Network* head,
@@ -175,7 +165,7 @@ struct FitContext {
     RecomputeBatchNormStatistics(head, train.data.features,
                                  train.data.num_samples, options.chunk_size);
     const double mederr =
-        Evaluate(head, options.representation, *val, options.chunk_size)
+        EvaluateHead(head, options.representation, *val, options.chunk_size)
             .median_error_deg;
     for (size_t i = 0; i < head->buffers().size(); ++i) {
       std::copy(saved_buffers[i].begin(), saved_buffers[i].end(),
@@ -468,11 +458,12 @@ class LoggingCallback : public ceres::IterationCallback {
   int offset_;
 };
 
-ceres::LineSearchDirectionType ParseDirection(const std::string& name) {
-  if (name == "bfgs") return ceres::BFGS;
-  if (name == "ncg") return ceres::NONLINEAR_CONJUGATE_GRADIENT;
-  if (name == "steepest") return ceres::STEEPEST_DESCENT;
-  return ceres::LBFGS;
+// FitOptions::Check has refused an unknown direction before any fit.
+ceres::LineSearchDirectionType DirectionOf(const FitOptions& o) {
+  ceres::LineSearchDirectionType type = ceres::LBFGS;
+  CHECK(ParseLineSearchDirection(o.line_search_direction, &type))
+      << o.line_search_direction;
+  return type;
 }
 
 // L-BFGS (or another line-search direction) over all head parameters.
@@ -512,7 +503,7 @@ void RunGradientProblemSegment(FitContext& ctx, const HeadLoss& loss,
                                                               o.weight_decay);
   ceres::GradientProblem problem(function);  // takes ownership
   ceres::GradientProblemSolver::Options options;
-  options.line_search_direction_type = ParseDirection(o.line_search_direction);
+  options.line_search_direction_type = DirectionOf(o);
   options.max_lbfgs_rank = o.lbfgs_rank;
   options.max_num_iterations = max_iterations;
   options.update_state_every_iteration = true;
@@ -699,6 +690,51 @@ const char* SolverName(Solver solver) {
   return "?";
 }
 
+eval::CategoryMetrics EvaluateHead(network::Network* head, RotationParam param,
+                                   const ClassData& data, int chunk_size) {
+  const std::vector<Eigen::Matrix3d> predicted = PredictRotations(
+      head, param, data.data.features, data.data.num_samples, chunk_size);
+  std::vector<double> errors(predicted.size());
+  for (size_t i = 0; i < predicted.size(); ++i) {
+    errors[i] = eval::GeodesicErrorDegrees(predicted[i], data.rotations[i]);
+  }
+  return eval::ComputeCategoryMetrics(errors);
+}
+
+bool ParseLineSearchDirection(const std::string& name,
+                              ceres::LineSearchDirectionType* type) {
+  static const std::pair<const char*, ceres::LineSearchDirectionType>
+      kDirections[] = {{"lbfgs", ceres::LBFGS},
+                       {"bfgs", ceres::BFGS},
+                       {"ncg", ceres::NONLINEAR_CONJUGATE_GRADIENT},
+                       {"steepest", ceres::STEEPEST_DESCENT}};
+  for (const auto& [known, value] : kDirections) {
+    if (name == known) {
+      *type = value;
+      return true;
+    }
+  }
+  return false;
+}
+
+bool ParseHiddenSizes(const std::string& text, std::vector<int>* sizes,
+                      std::string* error) {
+  sizes->clear();
+  if (text == "none") return true;
+  std::stringstream list(text);
+  std::string item;
+  while (std::getline(list, item, ',')) {
+    char* end = nullptr;
+    const long v = std::strtol(item.c_str(), &end, 10);
+    if (item.empty() || *end != '\0' || v <= 0 || v > (1 << 30)) {
+      *error = "'" + item + "' is not a positive integer";
+      return false;
+    }
+    sizes->push_back(static_cast<int>(v));
+  }
+  return true;
+}
+
 bool FitOptions::Check(std::string* error) const {
   auto fail = [&](const std::string& m) {
     *error = m;
@@ -722,8 +758,8 @@ bool FitOptions::Check(std::string* error) const {
     return fail("epochs and iterations must be >= 0");
   }
   if (chunk_size < 2) return fail("--chunk_size must be at least 2");
-  if (line_search_direction != "lbfgs" && line_search_direction != "bfgs" &&
-      line_search_direction != "ncg" && line_search_direction != "steepest") {
+  ceres::LineSearchDirectionType direction;
+  if (!ParseLineSearchDirection(line_search_direction, &direction)) {
     return fail("--line_search: unknown direction '" + line_search_direction +
                 "' (lbfgs, bfgs, ncg, steepest)");
   }
@@ -749,6 +785,56 @@ bool FitOptions::Check(std::string* error) const {
     return fail("--holdout_fraction must be in [0, 1), got " +
                 std::to_string(holdout_fraction));
   return true;
+}
+
+nlohmann::json FitOptions::ToJson() const {
+  return {
+      {"representation", cost_functions::RotationParamName(representation)},
+      {"solver", SolverName(solver)},
+      {"hidden", hidden},
+      {"batch_norm", batch_norm},
+      {"stage1", stage1},
+      {"stage2", stage2},
+      {"stage2_loss", stage2_loss.ToString()},
+      {"init_from_mean", init_from_mean},
+      {"init_output_scale", init_output_scale},
+      {"seed", seed},
+      {"stage1_epochs", stage1_epochs},
+      {"stage2_epochs", stage2_epochs},
+      {"batch_size", batch_size},
+      {"learning_rate", learning_rate},
+      {"schedule", schedule},
+      {"momentum", momentum},
+      {"weight_decay", weight_decay},
+      {"weight_decay_candidates", weight_decay_candidates},
+      {"select_best", select_best},
+      {"patience", patience},
+      {"holdout_fraction", holdout_fraction},
+      {"stage1_iterations", stage1_iterations},
+      {"stage2_iterations", stage2_iterations},
+      {"line_search_direction", line_search_direction},
+      {"lbfgs_rank", lbfgs_rank},
+      {"chunk_size", chunk_size},
+      {"lm_rounds", lm_rounds},
+      {"lm_iterations", lm_iterations},
+      {"lm_lbfgs_iterations", lm_lbfgs_iterations},
+      {"lbfgs_segment_iterations", lbfgs_segment_iterations},
+      {"log_csv", log_csv},
+      {"checkpoint_dir", checkpoint_dir},
+      {"interrupt_after_checkpoints", interrupt_after_checkpoints},
+      {"log_every", log_every},
+      {"max_wall_seconds", max_wall_seconds},
+  };
+}
+
+const std::vector<std::string>& FitOptions::NonResultFields() {
+  // Where the log and checkpoints go, a testing aid, and the time budget of
+  // one run (a resumed run may be given more time). log_every stays: every
+  // log row is a validation, which the kept iterate and patience depend on.
+  static const std::vector<std::string> fields = {"log_csv", "checkpoint_dir",
+                                                  "interrupt_after_checkpoints",
+                                                  "max_wall_seconds"};
+  return fields;
 }
 
 ClassData GatherClass(const features::FeatureCache& cache, int32_t class_id) {
@@ -947,7 +1033,7 @@ HeadFitResult FitHead(
                                            : "finished";
   if (val && val->data.num_samples > 0) {
     const eval::CategoryMetrics metrics =
-        Evaluate(head, options.representation, *val, options.chunk_size);
+        EvaluateHead(head, options.representation, *val, options.chunk_size);
     result.val_mederr_deg = metrics.median_error_deg;
     result.val_acc_pi6 = metrics.accuracy;
   }
@@ -979,10 +1065,6 @@ namespace {
 constexpr char kHeadsFormat[] = "posereg.heads";
 constexpr int64_t kHeadsVersion = 1;
 
-const char* RepresentationName(RotationParam param) {
-  return param == RotationParam::kAxisAngle ? "axis_angle" : "quaternion";
-}
-
 std::string CheckpointPath(const FitOptions& o, const std::string& class_name) {
   return o.checkpoint_dir + "/head_" + class_name + ".h5";
 }
@@ -992,39 +1074,16 @@ std::string ProgressPath(const FitOptions& o, const std::string& class_name) {
   return o.checkpoint_dir + "/head_" + class_name + ".progress.h5";
 }
 
-// A stable fingerprint of the options that change the result, so a
-// checkpoint from other settings is not silently reused.
+// The options' fingerprint (src/util/options_fingerprint.h) with the
+// training data's shape, so that a checkpoint from other settings or data is
+// not silently reused.
 std::string OptionsFingerprint(const FitOptions& o, int64_t feature_dim,
                                int64_t num_train, int64_t num_val) {
-  std::string s = std::string(SolverName(o.solver)) + "|" +
-                  RepresentationName(o.representation);
-  for (int h : o.hidden) s += "|" + std::to_string(h);
-  s += "|" + std::to_string(o.stage1) + std::to_string(o.stage2) +
-       o.stage2_loss.ToString();
-  s += "|" + std::to_string(o.seed) + "|" + std::to_string(o.stage1_epochs) +
-       "|" + std::to_string(o.stage2_epochs) + "|" +
-       std::to_string(o.batch_size) + "|" + std::to_string(o.learning_rate) +
-       "|" + o.schedule + "|" + std::to_string(o.stage1_iterations) + "|" +
-       std::to_string(o.stage2_iterations) + "|" + o.line_search_direction +
-       "|" + std::to_string(o.lm_rounds) + "|" +
-       std::to_string(o.lm_iterations) + "|" +
-       std::to_string(o.lm_lbfgs_iterations) + "|" +
-       std::to_string(o.lbfgs_segment_iterations) + "|" +
-       std::to_string(o.lbfgs_rank) + "|" + std::to_string(o.momentum) + "|" +
-       std::to_string(o.weight_decay) + "|" + std::to_string(o.chunk_size) +
-       "|" + [&o] {
-         std::string list;
-         for (double wd : o.weight_decay_candidates)
-           list += std::to_string(wd) + ",";
-         return list;
-       }() +
-       "|" + std::to_string(o.batch_norm) + "|" +
-       std::to_string(o.init_from_mean) + "|" +
-       std::to_string(o.init_output_scale) + "|" + std::to_string(feature_dim) +
-       "|" + std::to_string(num_train) + "|" + std::to_string(o.select_best) +
-       "|" + std::to_string(o.patience) + "|" +
-       std::to_string(o.holdout_fraction) + "|" + std::to_string(num_val);
-  return s;
+  nlohmann::json j = util::ResultFingerprint(o);
+  j["feature_dim"] = feature_dim;
+  j["num_train"] = num_train;
+  j["num_val"] = num_val;
+  return j.dump();
 }
 
 }  // namespace
@@ -1103,8 +1162,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
           r.stop_reason = "resumed from checkpoint";
           if (val_ptr) {
             const eval::CategoryMetrics metrics =
-                Evaluate(head.get(), options.representation, val_data,
-                         options.chunk_size);
+                EvaluateHead(head.get(), options.representation, val_data,
+                             options.chunk_size);
             r.val_mederr_deg = metrics.median_error_deg;
             r.val_acc_pi6 = metrics.accuracy;
           }
@@ -1225,8 +1284,9 @@ void SaveHeads(const std::string& path, const HeadSet& description,
     util::HdfFile file(tmp, util::HdfFile::Mode::kCreate);
     file.SetAttribute("/", "format", std::string(kHeadsFormat));
     file.SetAttribute("/", "version", kHeadsVersion);
-    file.SetAttribute("/", "representation",
-                      std::string(RepresentationName(heads.representation)));
+    file.SetAttribute(
+        "/", "representation",
+        std::string(cost_functions::RotationParamName(heads.representation)));
     file.SetAttribute("/", "feature_layer", heads.feature_layer);
     file.SetAttribute("/", "feature_model", heads.feature_model);
     file.SetAttribute("/", "feature_dim", heads.feature_dim);
@@ -1254,11 +1314,7 @@ HeadSet LoadHeads(const std::string& path) {
     }
     HeadSet heads;
     const std::string rep = file.GetStringAttribute("/", "representation");
-    if (rep == "axis_angle") {
-      heads.representation = RotationParam::kAxisAngle;
-    } else if (rep == "quaternion") {
-      heads.representation = RotationParam::kQuaternion;
-    } else {
+    if (!cost_functions::ParseRotationParam(rep, &heads.representation)) {
       throw std::runtime_error(path + ": representation: unknown value '" +
                                rep + "'");
     }

@@ -17,12 +17,14 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "cost_functions/head_objective.h"
 #include "network/network.h"
+#include "src/eval/metrics.h"
 #include "src/features/feature_cache.h"
 
 namespace posereg::train {
@@ -30,6 +32,14 @@ namespace posereg::train {
 enum class Solver { kCeresLbfgs, kCeresLm, kAdam, kSgd };
 bool ParseSolver(const std::string& name, Solver* solver);
 const char* SolverName(Solver solver);
+// FitOptions::line_search_direction: lbfgs | bfgs | ncg | steepest; false
+// for any other name.
+bool ParseLineSearchDirection(const std::string& name,
+                              ceres::LineSearchDirectionType* type);
+// FitOptions::hidden from "4096,500" (positive sizes) or "none" (no hidden
+// layer); false with *error naming the bad item.
+bool ParseHiddenSizes(const std::string& text, std::vector<int>* sizes,
+                      std::string* error);
 
 struct FitOptions {
   cost_functions::RotationParam representation =
@@ -106,6 +116,11 @@ struct FitOptions {
   double max_wall_seconds = 0;  // 0: unlimited (per head)
 
   bool Check(std::string* error) const;
+  // Every field above, by its name (a new field goes here too: the
+  // checkpoints' fingerprint is this JSON, src/util/options_fingerprint.h).
+  nlohmann::json ToJson() const;
+  // Fields of ToJson() that do not change the fitted heads.
+  static const std::vector<std::string>& NonResultFields();
 };
 
 // Thrown by FitAllHeads when options.interrupt_after_checkpoints is reached.
@@ -139,7 +154,7 @@ struct HeadFitResult {
   // The kept head: its log row (stage, iteration) and why it was kept.
   std::string selected_stage;
   int selected_iteration = -1;
-  std::string selection;  // "best validation MedErr" or "last iterate"
+  std::string selection;    // "best validation MedErr" or "last iterate"
   double weight_decay = 0;  // the kept fit's
 };
 
@@ -182,6 +197,13 @@ HoldoutSplit SplitBySource(const features::FeatureCache& cache,
 std::vector<Eigen::Matrix3d> PredictRotations(
     network::Network* head, cost_functions::RotationParam param,
     const float* features, int64_t n, int chunk_size = 1024);
+
+// MedErr and Acc@pi/6 (src/eval/metrics.h) of a head (inference mode) on a
+// class's rows.
+eval::CategoryMetrics EvaluateHead(network::Network* head,
+                                   cost_functions::RotationParam param,
+                                   const ClassData& data,
+                                   int chunk_size = 1024);
 
 // Sets every BatchNorm layer's running statistics to the population
 // statistics of the data (layer by layer, earlier layers in inference mode).

@@ -8,6 +8,7 @@
 #include "src/util/atomic_file.h"
 #include "src/util/csv.h"
 #include "src/util/hdf5_file.h"
+#include "src/util/options_fingerprint.h"
 
 namespace posereg::train {
 namespace {
@@ -174,15 +175,10 @@ std::string FingerprintDifference(const std::string& stored,
   } catch (const std::exception&) {
     return "unreadable settings";
   }
-  for (auto it = now.begin(); it != now.end(); ++it) {
-    if (!old.contains(it.key())) return it.key() + " (not stored)";
-    if (old[it.key()] != it.value()) {
-      if (it.key() == "architecture") return "the architecture";
-      return it.key() + " = " + old[it.key()].dump() + " there, " +
-             it.value().dump() + " now";
-    }
-  }
-  return "";
+  const std::string difference = util::FirstDifference(old, now);
+  // Two architectures' JSON would fill the line.
+  if (difference.rfind("architecture = ", 0) == 0) return "the architecture";
+  return difference;
 }
 
 }  // namespace

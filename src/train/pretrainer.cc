@@ -20,6 +20,7 @@
 #include "src/train/pretrain_renderer.h"
 #include "src/train/pretrain_state.h"
 #include "src/util/atomic_file.h"
+#include "src/util/options_fingerprint.h"
 #include "src/util/pipeline.h"
 
 namespace posereg::train {
@@ -43,38 +44,13 @@ std::string FormatDuration(double s) {
   return buf;
 }
 
-// The settings that determine the trained weights; a checkpoint is resumed
-// only under the same ones.
+// The settings that determine the trained weights (src/util/
+// options_fingerprint.h), the architecture by its contents rather than its
+// path; a checkpoint is resumed only under the same ones.
 nlohmann::json Fingerprint(const PretrainOptions& o,
                            const network::ArchitectureSpec& spec) {
-  nlohmann::json j;
+  nlohmann::json j = util::ResultFingerprint(o);
   j["architecture"] = network::ArchitectureToJson(spec).dump();
-  j["target"] = PretrainTargetName(o.target);
-  if (o.target == PretrainTarget::kInstanceView) j["view_bins"] = o.view_bins;
-  j["cad_per_class"] = o.cad_per_class;
-  j["cad_seed"] = o.cad_seed;
-  j["render_size"] = o.render_size;
-  j["supersample"] = o.supersample;
-  j["uniform_fraction"] = o.uniform_fraction;
-  j["occlusion_probability"] = o.occlusion_probability;
-  j["truncation_probability"] = o.truncation_probability;
-  j["backgrounds_dir"] = o.backgrounds_dir;
-  j["context_padding"] = o.context_padding;
-  j["box_shift"] = o.box_shift;
-  j["box_scale"] = o.box_scale;
-  j["flip_probability"] = o.flip_probability;
-  j["epochs"] = o.epochs;
-  j["images_per_epoch"] = o.images_per_epoch;
-  j["val_images"] = o.val_images;
-  j["batch_size"] = o.batch_size;
-  j["optimizer"] = o.optimizer;
-  j["learning_rate"] = o.learning_rate;
-  j["schedule"] = o.schedule;
-  j["warmup_steps"] = o.warmup_steps;
-  j["dropout"] = o.dropout;
-  j["momentum"] = o.momentum;
-  j["weight_decay"] = o.weight_decay;
-  j["seed"] = o.seed;
   return j;
 }
 
@@ -544,6 +520,59 @@ void PretrainOptions::ResolvePaths() {
   if (log_csv.empty()) log_csv = out + ".log.csv";
   if (steps_csv.empty()) steps_csv = out + ".steps.csv";
   if (curves_png.empty()) curves_png = out + ".curves.png";
+}
+
+nlohmann::json PretrainOptions::ToJson() const {
+  return {
+      {"architecture", architecture},
+      {"out", out},
+      {"checkpoint", checkpoint},
+      {"log_csv", log_csv},
+      {"steps_csv", steps_csv},
+      {"curves_png", curves_png},
+      {"target", PretrainTargetName(target)},
+      {"cad_per_class", cad_per_class},
+      {"view_bins", view_bins},
+      {"cad_seed", cad_seed},
+      {"render_size", render_size},
+      {"supersample", supersample},
+      {"uniform_fraction", uniform_fraction},
+      {"occlusion_probability", occlusion_probability},
+      {"truncation_probability", truncation_probability},
+      {"backgrounds_dir", backgrounds_dir},
+      {"context_padding", context_padding},
+      {"box_shift", box_shift},
+      {"box_scale", box_scale},
+      {"flip_probability", flip_probability},
+      {"render_threads", render_threads},
+      {"epochs", epochs},
+      {"images_per_epoch", images_per_epoch},
+      {"val_images", val_images},
+      {"batch_size", batch_size},
+      {"optimizer", optimizer},
+      {"learning_rate", learning_rate},
+      {"schedule", schedule},
+      {"dropout", dropout},
+      {"warmup_steps", warmup_steps},
+      {"momentum", momentum},
+      {"weight_decay", weight_decay},
+      {"seed", seed},
+      {"checkpoint_every", checkpoint_every},
+      {"log_every", log_every},
+      {"max_steps", max_steps},
+      {"show_progress", show_progress},
+  };
+}
+
+const std::vector<std::string>& PretrainOptions::NonResultFields() {
+  // Output paths, how the work is spread and recorded (every render has its
+  // own seed stream, and a run resumed at any checkpoint equals an
+  // uninterrupted one), and this invocation's step budget and display.
+  static const std::vector<std::string> fields = {
+      "out",        "checkpoint",     "log_csv",   "steps_csv",
+      "curves_png", "render_threads", "log_every", "checkpoint_every",
+      "max_steps",  "show_progress"};
+  return fields;
 }
 
 bool PretrainOptions::Check(std::string* error) const {

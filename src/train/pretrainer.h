@@ -37,6 +37,7 @@
 #include <atomic>
 #include <cstdint>
 #include <initializer_list>
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 #include <string>
 #include <vector>
@@ -124,6 +125,11 @@ struct PretrainOptions {
   void ResolvePaths();
   // One line naming the option and value; false when invalid.
   bool Check(std::string* error) const;
+  // Every field but stop_requested, by its name (a new field goes here too:
+  // the checkpoint's fingerprint is this JSON, src/util/options_fingerprint.h).
+  nlohmann::json ToJson() const;
+  // Fields of ToJson() that do not change the trained weights.
+  static const std::vector<std::string>& NonResultFields();
 };
 
 // kInstanceView's bin of an azimuth: bins of 360 / bins degrees, bin 0

@@ -246,21 +246,6 @@ inline std::string ReadBytes(const std::string& path) {
   return std::string(std::istreambuf_iterator<char>(in), {});
 }
 
-// The shared data directory (POSEREG_SHARED_DIR, else ../shared next to
-// the source tree), or "" when absent.
-inline std::string SharedPascal3dDir() {
-  std::vector<std::string> candidates;
-  if (const char* env = std::getenv("POSEREG_SHARED_DIR")) {
-    candidates.push_back(std::string(env) + "/data/pascal3d");
-  }
-  candidates.push_back(std::string(POSEREG_SOURCE_DIR) +
-                       "/../shared/data/pascal3d");
-  for (const auto& dir : candidates) {
-    if (std::filesystem::exists(dir + "/voc12val_records.mat")) return dir;
-  }
-  return "";
-}
-
 }  // namespace posereg::data::testing
 
 #endif  // POSEREG_TESTS_DATA_MAT_TEST_UTIL_H_

@@ -5,6 +5,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <filesystem>
 #include <map>
 #include <memory>
 #include <set>
@@ -12,6 +13,7 @@
 #include "src/data/dataset.h"
 #include "src/data/pascal3d_reader.h"
 #include "tests/data/mat_test_util.h"
+#include "tests/fixtures/shared_pascal3d.h"
 
 namespace posereg::data {
 namespace {
@@ -19,7 +21,9 @@ namespace {
 class Voc12ValTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = new std::string(testing::SharedPascal3dDir());
+    const std::string dir = test_fixtures::SharedPascal3dDir();
+    dir_ = new std::string(
+        std::filesystem::exists(dir + "/voc12val_records.mat") ? dir : "");
     if (dir_->empty()) return;
     records_ = new std::vector<Record>();
     error_ = new std::string();

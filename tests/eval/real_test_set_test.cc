@@ -18,6 +18,7 @@
 #include "src/data/pascal3d_types.h"
 #include "src/eval/metrics.h"
 #include "src/eval/pose_csv.h"
+#include "tests/fixtures/shared_pascal3d.h"
 
 namespace posereg::eval {
 namespace {
@@ -28,11 +29,7 @@ struct Row {
 };
 
 std::string PosesPath() {
-  const char* shared = std::getenv("POSEREG_SHARED_DIR");
-  const std::string root = shared != nullptr
-                               ? shared
-                               : std::string(POSEREG_SOURCE_DIR) + "/../shared";
-  return root + "/data/pascal3d/voc12val_easy_poses.csv";
+  return test_fixtures::SharedPascal3dFile("voc12val_easy_poses.csv");
 }
 
 TEST(RealTestSetTest, AzimuthShiftOfThirtyDegrees) {

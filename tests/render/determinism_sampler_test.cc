@@ -13,6 +13,7 @@
 #include "src/render/dataset_generator.h"
 #include "src/render/viewpoint_sampler.h"
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/shared_pascal3d.h"
 
 namespace posereg::render {
 namespace {
@@ -30,12 +31,10 @@ std::map<std::string, std::string> AllFiles(const std::string& root) {
   return files;
 }
 
-// The real VOC 2012 val poses (POSEREG_SHARED_DIR, else ../shared next to
-// the source tree); the tests that read them skip when it is absent.
+// The real VOC 2012 val poses; the tests that read them skip when they are
+// absent.
 std::string SharedPoseListPath() {
-  const char* shared = std::getenv("POSEREG_SHARED_DIR");
-  return std::string(shared ? shared : POSEREG_SOURCE_DIR "/../shared") +
-         "/data/pascal3d/voc12val_easy_poses.csv";
+  return test_fixtures::SharedPascal3dFile("voc12val_easy_poses.csv");
 }
 
 RenderDatasetOptions Small(const std::string& out, int threads, uint64_t seed) {
