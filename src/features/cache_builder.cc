@@ -233,9 +233,11 @@ std::string CompareIdentity(const RunIdentity& stored, const RunIdentity& now,
              std::to_string(value) + " now";
     }
   }
-  // Last, so that the settings above keep their own messages.
-  if (stored.options != now.options) {
-    if (!stored.options.is_object()) return "options: not stored in the file";
+  // Last, so that the settings above keep their own messages. A file
+  // written before the attribute existed is judged by the entries above
+  // alone, as it was then.
+  if (stored.options.is_object() && now.options.is_object() &&
+      stored.options != now.options) {
     return "options: " + util::FirstDifference(stored.options, now.options);
   }
   return "";
