@@ -117,8 +117,8 @@ int RunDemo(int argc, char** argv) {
                 "data/models/README.md, or give --model=)");
   }
   const Scale scale =
-      demo.tiny ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 1}
-                : Scale{"all", 240, 80, 80, 60, "256,64", 50, 150, 2};
+      demo.tiny ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 2}
+                : Scale{"all", 480, 80, 80, 60, "256,64", 50, 150, 3};
   std::string pose_list = demo.test_poses;
   if (pose_list.empty() && !demo.tiny) pose_list = DefaultPoseList();
   std::string error;
@@ -165,8 +165,11 @@ int RunDemo(int argc, char** argv) {
   fit_ceres.fit.solver = train::Solver::kCeresLbfgs;
   if (!train::ParseHiddenSizes(scale.hidden, &fit_ceres.fit.hidden, &error))
     return Fail("demo: hidden: " + error);
-  fit_ceres.fit.weight_decay = 0.1;
-  fit_ceres.fit.weight_decay_candidates = {0.1, 1, 10};
+  // Chosen per category on validation. On the 240-image set 0.1 won one
+  // category of 12 (boat, by 0.6 deg over 1); the grid is 1, 10 so that the
+  // twice larger training set keeps the demo within its time budget.
+  fit_ceres.fit.weight_decay = 1;
+  fit_ceres.fit.weight_decay_candidates = {1, 10};
   fit_ceres.fit.stage1_iterations = scale.stage1_iterations;
   fit_ceres.fit.stage2_iterations = scale.stage2_iterations;
   fit_ceres.fit.log_every = 5;
@@ -188,6 +191,12 @@ int RunDemo(int argc, char** argv) {
   finetune.finetune.epochs = scale.finetune_epochs;
   finetune.finetune.val_split = "imagenet_val";
   finetune.finetune.seed = demo.seed;
+  // Adam at a small rate: on the demo's validation split (heads fitted on
+  // 240 images per category) SGD at 1e-4..1e-3 raised the validation MedErr
+  // (22.4 -> 23.1..30.0 deg after 1-2 epochs), Adam at 3e-5 lowered it
+  // (22.43 -> 22.32 after 3 epochs; at 1e-4: 23.1). docs/fitting.md.
+  finetune.finetune.optimizer = "adam";
+  finetune.finetune.learning_rate = 3e-5;
 
   struct Step {
     std::string title;
@@ -220,7 +229,8 @@ int RunDemo(int argc, char** argv) {
       // on this small training set its mini-batch noise generalises better
       // than a full-batch Ceres solve (docs/solvers.md).
       {"fit the same heads with Adam, for comparison", fit_adam.ToArgs()},
-      {"fine-tune features and heads end to end (SGD)", finetune.ToArgs()},
+      {"fine-tune features and heads end to end (Adam, small rate)",
+       finetune.ToArgs()},
       {"cache test features with the fine-tuned network",
        cache("pascal_val", "vk", out + "/finetuned/model.h5", "flip",
              "test_fc6_finetuned.h5")

@@ -1,7 +1,8 @@
 // The scaled-down demo end to end (render, cache, fit, fine-tune, eval) with
 // the shipped default network: its error must be well below chance (random
-// rotations have a median geodesic error near 126 degrees) and below the
-// constant per-category mean-rotation predictor on the same test set.
+// rotations have a median geodesic error near 126 degrees), the Ceres heads
+// must beat the constant per-category mean-rotation predictor on every
+// category of the test set, and fine-tuning must not make them worse.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -41,9 +42,14 @@ TEST(DemoCliTest, TinyDemoBeatsChanceAndTheMeanRotationBaseline) {
   ASSERT_TRUE(file.good()) << out << "/results/results.json";
   const nlohmann::json json = nlohmann::json::parse(file);
   std::map<std::string, double> mederr;
+  std::map<std::string, std::map<std::string, double>> category_mederr;
   for (const auto& run : json["runs"]) {
     const std::string name = run["name"].get<std::string>();
     mederr[name] = run["mean_med_err_deg"].get<double>();
+    for (const auto& [category, metrics] : run["per_category"].items()) {
+      if (metrics.is_null()) continue;  // not in the tiny set
+      category_mederr[name][category] = metrics["med_err_deg"].get<double>();
+    }
     std::printf("%-26s mean MedErr %.2f deg\n", name.c_str(), mederr[name]);
   }
   ASSERT_EQ(mederr.count("category mean rotation"), 1u);
@@ -55,6 +61,17 @@ TEST(DemoCliTest, TinyDemoBeatsChanceAndTheMeanRotationBaseline) {
     EXPECT_LT(mederr[run], baseline)
         << run << ": not better than the mean-rotation baseline";
   }
+  const auto& constant = category_mederr["category mean rotation"];
+  const auto& ceres = category_mederr["fc6 + ceres_lbfgs heads"];
+  ASSERT_EQ(constant.size(), 3u);
+  ASSERT_EQ(ceres.size(), 3u);
+  for (const auto& [category, constant_mederr] : constant) {
+    ASSERT_EQ(ceres.count(category), 1u) << category;
+    EXPECT_LT(ceres.at(category), constant_mederr)
+        << category << ": the Ceres heads lose to the constant rotation";
+  }
+  EXPECT_LE(mederr["fine-tuned"], mederr["fc6 + ceres_lbfgs heads"])
+      << "fine-tuning made the heads it starts from worse";
   EXPECT_TRUE(util::FileExists(out + "/results/medErr.png"));
   EXPECT_TRUE(util::FileExists(out + "/finetuned/model.h5"));
 
