@@ -13,7 +13,11 @@
 // ("frozen BN"), recomputed from the training crops' features at the start of
 // every epoch and after the last: the heads were fitted with full-batch
 // statistics, and the statistics of a small batch would change their outputs
-// far more than one epoch changes the features.
+// far more than one epoch changes the features. Before the first epoch the
+// heads' BatchNorm inputs are rescaled to unit variance (an exact
+// reparametrisation, src/train/batch_norm_rescale.h): with frozen statistics
+// a step's effect on a head grows as 1/var, and weight-decayed heads have a
+// tiny var.
 //
 // Batches. Each mini-batch holds samples of ONE category, so a step updates
 // the features and one head (each head has its own optimiser state). Per
