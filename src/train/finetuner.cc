@@ -503,7 +503,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     // Scores the current weights on the validation objects (the heads'
     // statistics refreshed first, as inference uses them).
     auto validate_now = [&](FinetuneEpoch* record) {
-      recompute_head_statistics();
+      if (!statistics_current) recompute_head_statistics();
       statistics_current = true;
       double mederr = -1;
       const double loss = evaluate(val_samples, val_class_weight, &mederr);
@@ -580,6 +580,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           channels += RescaleBatchNormInputsToUnitVariance(h);
         LOG(INFO) << "finetune: rescaled " << channels
                   << " BatchNorm input channels of the heads to unit variance";
+        // The rescale keeps the statistics those of the current weights.
+        statistics_current = true;
       }
       result->initial_loss = evaluate_loss();
       if (validate) snapshot(0, validate_now(nullptr));
