@@ -21,15 +21,7 @@ int RunCommand(const std::string& args, std::string* output) {
 class PretrainCliTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = ::testing::TempDir() + "/pretrain_cli_" + info->name() + "_" +
-           std::to_string(::getpid());
-    std::string error;
-    ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
-    arch_ = dir_ + "/tiny.json";
-    ASSERT_TRUE(util::WriteFileAtomically(
-        arch_, test_util::kTinyPretrainArchitecture, &error))
-        << error;
+    test_util::MakePretrainTestDir("pretrain_cli", &dir_, &arch_);
   }
   void TearDown() override { std::filesystem::remove_all(dir_); }
 

@@ -3,6 +3,13 @@
 #ifndef POSEREG_TESTS_TRAIN_PRETRAIN_TEST_ARCHITECTURE_H_
 #define POSEREG_TESTS_TRAIN_PRETRAIN_TEST_ARCHITECTURE_H_
 
+#include <gtest/gtest.h>
+#include <unistd.h>
+
+#include <string>
+
+#include "src/util/atomic_file.h"
+
 namespace posereg::test_util {
 
 // A small network of the same kind (conv, ReLU, LRN, max pool, inner
@@ -29,6 +36,21 @@ inline constexpr char kTinyPretrainArchitecture[] = R"({
      "weight_init": {"type": "kaiming_normal"}, "bias_init": {"type": "constant", "value": 0.0}}
   ]
 })";
+
+// A fresh directory for the running test (<TempDir>/<prefix>_<test>_<pid>)
+// holding kTinyPretrainArchitecture as tiny.json; the caller removes *dir.
+inline void MakePretrainTestDir(const std::string& prefix, std::string* dir,
+                                std::string* architecture) {
+  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+  *dir = ::testing::TempDir() + "/" + prefix + "_" + info->name() + "_" +
+         std::to_string(::getpid());
+  std::string error;
+  ASSERT_TRUE(util::MakeDirectories(*dir, &error)) << error;
+  *architecture = *dir + "/tiny.json";
+  ASSERT_TRUE(util::WriteFileAtomically(*architecture,
+                                        kTinyPretrainArchitecture, &error))
+      << error;
+}
 
 }  // namespace posereg::test_util
 

@@ -28,15 +28,7 @@ class PretrainerTest : public ::testing::Test {
  protected:
   void SetUp() override {
     util::Progress::SetEnabled(false);
-    const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-    dir_ = ::testing::TempDir() + "/pretrainer_" + info->name() + "_" +
-           std::to_string(::getpid());
-    std::string error;
-    ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
-    arch_ = dir_ + "/tiny.json";
-    ASSERT_TRUE(util::WriteFileAtomically(
-        arch_, test_util::kTinyPretrainArchitecture, &error))
-        << error;
+    test_util::MakePretrainTestDir("pretrainer", &dir_, &arch_);
   }
   void TearDown() override { std::filesystem::remove_all(dir_); }
 
