@@ -22,6 +22,8 @@ struct PretrainCommandOptions {
   std::string arch;
   std::string target = "instance_view";
   int view_bins = 8;
+  int elevation_bins = 8;
+  int theta_bins = 6;
   int cad_per_class = 8;
   uint64_t cad_seed = 1001;
   int render_size = 128;
@@ -69,11 +71,16 @@ void PretrainCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("target", &target,
              "Classification target: instance (CAD instance across all "
              "categories, 12 x cad_per_class classes), instance_view (CAD "
-             "instance x azimuth bin, 12 x cad_per_class x view_bins) or "
-             "category (12)");
+             "instance x azimuth bin, 12 x cad_per_class x view_bins), "
+             "category (12) or viewpoint (category, then that category's "
+             "azimuth, elevation and theta bins, as Render for CNN)");
   flags->Add("view_bins", &view_bins,
-             "instance_view: azimuth bins (of 360 / n degrees, bin 0 centred "
-             "on azimuth 0)");
+             "instance_view, viewpoint: azimuth bins (of 360 / n degrees, bin "
+             "0 centred on azimuth 0)");
+  flags->Add("elevation_bins", &elevation_bins,
+             "viewpoint: elevation bins over [-30, 90) degrees");
+  flags->Add("theta_bins", &theta_bins,
+             "viewpoint: in-plane rotation bins over [-30, 30) degrees");
   flags->Add("cad_per_class", &cad_per_class,
              "Procedural CAD instances per class");
   flags->Add("cad_seed", &cad_seed,
@@ -155,7 +162,7 @@ int RunPretrain(int argc, char** argv) {
     return Fail("pretrain: --arch: file '" + o.architecture + "' not found");
   if (!train::ParsePretrainTarget(cmd.target, &o.target))
     return Fail("pretrain: --target: unknown value '" + cmd.target +
-                "' (instance, instance_view, category)");
+                "' (instance, instance_view, category, viewpoint)");
   o.out = cmd.out;
   o.checkpoint = cmd.checkpoint;
   o.log_csv = cmd.log_csv;
@@ -163,6 +170,8 @@ int RunPretrain(int argc, char** argv) {
   o.curves_png = cmd.curves;
   o.cad_per_class = cmd.cad_per_class;
   o.view_bins = cmd.view_bins;
+  o.elevation_bins = cmd.elevation_bins;
+  o.theta_bins = cmd.theta_bins;
   o.cad_seed = cmd.cad_seed;
   o.render_size = cmd.render_size;
   o.supersample = cmd.supersample;
@@ -199,9 +208,7 @@ int RunPretrain(int argc, char** argv) {
     std::vector<train::PretrainStepLog> steps;
     if (!train::ReadPretrainLogs(o.log_csv, o.steps_csv, &epochs, &steps,
                                  &error) ||
-        !train::WritePretrainCurves(o.curves_png, epochs, steps,
-                                    train::PretrainNumClasses(o), o.batch_size,
-                                    &error))
+        !train::WritePretrainCurves(o.curves_png, epochs, steps, o, &error))
       return Fail("pretrain: " + error);
     std::printf("curves of %zu epochs written to %s\n", epochs.size(),
                 o.curves_png.c_str());
@@ -250,17 +257,16 @@ int RunPretrain(int argc, char** argv) {
 POSEREG_COMMAND(
     15, "pretrain",
     "Train the feature network from scratch as a classifier of rendered CAD "
-    "instances",
+    "instances and viewpoints",
     "posereg pretrain --out=MODEL.h5 [--arch=data/arch/vggm_small.json]\n"
-    "                 [--target=instance_view|instance|category] "
+    "                 [--target=instance_view|instance|category|viewpoint] "
     "[--epochs=10]\n"
     "                 [--images_per_epoch=12800] [--batch_size=64]\n"
     "                 [--learning_rate=0.001] [--schedule=step:4:0.3]\n\n"
     "Renders fresh images every epoch (procedural CAD, random viewpoints,\n"
     "backgrounds, lights, occluders), crops the object box with context,\n"
     "and trains with softmax cross-entropy; held-out accuracy per epoch.\n"
-    "Interrupt (Ctrl-C) and rerun to resume (see docs/pretrain.md).\n"
-    "Flags below are listed as --pretrain_<name>; --<name> is accepted too.",
+    "Interrupt (Ctrl-C) and rerun to resume (see docs/pretrain.md).",
     RunPretrain);
 
 }  // namespace posereg::apps

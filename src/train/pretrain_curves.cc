@@ -12,11 +12,14 @@ namespace posereg::train {
 
 cv::Mat DrawPretrainCurves(const std::vector<PretrainEpochStats>& epochs,
                            const std::vector<PretrainStepLog>& steps,
-                           int num_classes, int batch_size) {
+                           const PretrainOptions& options) {
   using Markers = eval::LineSeries::Markers;
   const cv::Scalar blue(180, 119, 31), red(40, 39, 214), green(44, 160, 44),
       grey(150, 150, 150);
-  double x_max = 1, loss_max = std::log(std::max(num_classes, 2)) * 1.1;
+  const int batch_size = options.batch_size;
+  const double chance_accuracy = PretrainChanceAccuracy(options);
+  double x_max = 1,
+         loss_max = std::max(PretrainUniformLoss(options), 0.7) * 1.1;
   eval::LineSeries train_loss{
       "train (window mean)", {}, {}, blue, Markers::kNone};
   eval::LineSeries train_acc = train_loss;
@@ -40,11 +43,12 @@ cv::Mat DrawPretrainCurves(const std::vector<PretrainEpochStats>& epochs,
   }
   const eval::LineSeries chance{"chance",
                                 {0, x_max},
-                                {1.0 / num_classes, 1.0 / num_classes},
+                                {chance_accuracy, chance_accuracy},
                                 grey,
                                 Markers::kNone};
   std::vector<eval::LineSeries> accuracy = {train_acc, val_acc};
-  if (num_classes > 12) accuracy.push_back(val_category);
+  if (options.target != PretrainTarget::kCategory)
+    accuracy.push_back(val_category);
   accuracy.push_back(chance);
 
   // Two panels side by side, linear axes from 0.
@@ -61,7 +65,7 @@ cv::Mat DrawPretrainCurves(const std::vector<PretrainEpochStats>& epochs,
   panel.y_max = loss_max;
   eval::DrawLineChartInto(&image, cv::Rect(0, 0, 600, 440),
                           {train_loss, val_loss}, panel);
-  panel.title = "accuracy (" + std::to_string(num_classes) + " classes)";
+  panel.title = PretrainAccuracyName(options);
   panel.y_max = 1.0;
   panel.legend_top = 0.36;  // below the rising curves
   eval::DrawLineChartInto(&image, cv::Rect(600, 0, 600, 440), accuracy, panel);
@@ -71,11 +75,9 @@ cv::Mat DrawPretrainCurves(const std::vector<PretrainEpochStats>& epochs,
 bool WritePretrainCurves(const std::string& path,
                          const std::vector<PretrainEpochStats>& epochs,
                          const std::vector<PretrainStepLog>& steps,
-                         int num_classes, int batch_size, std::string* error) {
+                         const PretrainOptions& options, std::string* error) {
   std::vector<uchar> png;
-  if (!cv::imencode(".png",
-                    DrawPretrainCurves(epochs, steps, num_classes, batch_size),
-                    png)) {
+  if (!cv::imencode(".png", DrawPretrainCurves(epochs, steps, options), png)) {
     *error = path + ": cannot encode the PNG";
     return false;
   }

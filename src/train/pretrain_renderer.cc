@@ -8,17 +8,12 @@
 #include "src/render/viewpoint_sampler.h"
 
 namespace posereg::train {
-namespace {
-
-constexpr int kNumCategories = 12;
-
-}  // namespace
 
 PretrainRenderer::PretrainRenderer(const PretrainOptions& options,
                                    int input_side)
     : options_(options), input_side_(input_side) {
-  std::vector<std::vector<render::Mesh>> cad(kNumCategories);
-  for (int c = 0; c < kNumCategories; ++c)
+  std::vector<std::vector<render::Mesh>> cad(kPretrainCategories);
+  for (int c = 0; c < kPretrainCategories; ++c)
     cad[c] = render::MakeCadSet(c, options.cad_per_class, options.cad_seed);
   render::SynthOptions synth;
   synth.width = synth.height = options.render_size;
@@ -42,7 +37,7 @@ int PretrainRenderer::Render(uint64_t seed, int balanced_class, bool augment,
                              cv::Mat* crop) const {
   render::Random rng(seed);
   const int class_id =
-      balanced_class >= 0 ? balanced_class : rng.Int(kNumCategories);
+      balanced_class >= 0 ? balanced_class : rng.Int(kPretrainCategories);
   const render::SamplerKind kind = rng.Bernoulli(options_.uniform_fraction)
                                        ? render::SamplerKind::kUniform
                                        : render::SamplerKind::kReal;
@@ -79,21 +74,10 @@ int PretrainRenderer::Render(uint64_t seed, int balanced_class, bool augment,
     warp.image_to_crop(0, 2) += input_side_ - 1;
   }
   augment::ApplyCropWarp(sample.image, warp, crop_, crop);
-  const int instance = sample.object.cad_index - 1;
-  switch (options_.target) {
-    case PretrainTarget::kCategory:
-      return class_id;
-    case PretrainTarget::kInstance:
-      return class_id * options_.cad_per_class + instance;
-    case PretrainTarget::kInstanceView: {
-      // The mirror image of azimuth a is seen at azimuth -a.
-      const double azimuth = mirror ? -pose.azimuth : pose.azimuth;
-      return (class_id * options_.cad_per_class + instance) *
-                 options_.view_bins +
-             AzimuthBin(azimuth, options_.view_bins);
-    }
-  }
-  return class_id;
+  // The mirror image of (a, e, t) is seen at (-a, e, -t).
+  render::PoseDegrees shown = pose;
+  if (mirror) shown = {-pose.azimuth, pose.elevation, -pose.theta};
+  return PretrainLabel(options_, class_id, sample.object.cad_index - 1, shown);
 }
 
 int PretrainRenderer::RenderTraining(uint64_t seed, int epoch, int64_t index,
@@ -111,7 +95,7 @@ void RenderHeldOut(const PretrainRenderer& renderer, uint64_t seed, int count,
   for (int i = 0; i < count; ++i) {
     (*labels)[i] = renderer.Render(
         PretrainSeed({seed, pretrain_stream::kVal, uint64_t(i)}),
-        i % kNumCategories, false, &(*crops)[i]);
+        i % kPretrainCategories, false, &(*crops)[i]);
   }
 }
 

@@ -26,8 +26,6 @@
 namespace posereg::train {
 namespace {
 
-constexpr int kNumCategories = 12;
-
 using Clock = std::chrono::steady_clock;
 double SecondsSince(Clock::time_point start) {
   return std::chrono::duration<double>(Clock::now() - start).count();
@@ -54,27 +52,11 @@ nlohmann::json Fingerprint(const PretrainOptions& o,
   return j;
 }
 
-// Number of argmax(logits_n) == labels_n; *category_correct counts
-// argmax / per_category == labels_n / per_category.
-int64_t CountCorrect(const network::Tensor& logits, const int* labels,
-                     int batch, int per_category, int64_t* category_correct) {
-  const int k = logits.dim(1);
-  int64_t correct = 0;
-  for (int n = 0; n < batch; ++n) {
-    const float* row = logits.data() + static_cast<int64_t>(n) * k;
-    const int best = static_cast<int>(std::max_element(row, row + k) - row);
-    correct += best == labels[n];
-    if (category_correct)
-      *category_correct += best / per_category == labels[n] / per_category;
-  }
-  return correct;
-}
-
 bool WriteLogs(const PretrainOptions& o, const PretrainState& state,
-               int num_classes, std::string* error) {
+               std::string* error) {
   return WritePretrainCsvs(o, state, error) &&
-         WritePretrainCurves(o.curves_png, state.epochs, state.step_log,
-                             num_classes, o.batch_size, error);
+         WritePretrainCurves(o.curves_png, state.epochs, state.step_log, o,
+                             error);
 }
 
 // Loss and accuracies of `net` (inference mode) on crops, in batches of
@@ -82,7 +64,8 @@ bool WriteLogs(const PretrainOptions& o, const PretrainState& state,
 PretrainEvaluation EvaluateCrops(const std::vector<cv::Mat>& crops,
                                  const std::vector<int>& labels,
                                  const network::Preprocessing& preprocessing,
-                                 int per_category, network::Tensor* input,
+                                 const PretrainOptions& options,
+                                 network::Tensor* input,
                                  network::Network* net) {
   const bool was_training = net->training();
   net->SetTraining(false);
@@ -100,11 +83,11 @@ PretrainEvaluation EvaluateCrops(const std::vector<cv::Mat>& crops,
     const network::Tensor view =
         input->ViewAs(network::Shape{n, 3, side, side});
     const network::Tensor& logits = net->Forward(view);
-    loss_sum += n * network::SoftmaxCrossEntropy(
-                        logits.data(), labels.data() + begin, n, logits.dim(1),
-                        static_cast<float*>(nullptr));
-    correct += CountCorrect(logits, labels.data() + begin, n, per_category,
-                            &category_correct);
+    const PretrainBatchScore score = ScorePretrainBatch(
+        options, logits.data(), labels.data() + begin, n, nullptr);
+    loss_sum += n * score.loss;
+    correct += score.correct;
+    category_correct += score.category_correct;
   }
   net->SetTraining(was_training);
   PretrainEvaluation e;
@@ -205,7 +188,6 @@ class TrainingLoop {
         state_(state),
         side_(net->input_shape()[1]),
         num_classes_(PretrainNumClasses(o)),
-        per_category_(PretrainClassesPerCategory(o)),
         steps_per_epoch_(o.images_per_epoch / o.batch_size),
         total_steps_(steps_per_epoch_ * o.epochs),
         first_step_(state->step) {
@@ -295,9 +277,9 @@ class TrainingLoop {
     net_->SetSeed(
         PretrainSeed({o_.seed, pretrain_stream::kDropout, uint64_t(step)}));
     const network::Tensor& logits = net_->Forward(batch.input);
-    const double loss =
-        network::SoftmaxCrossEntropy(logits.data(), batch.labels.data(),
-                                     o_.batch_size, num_classes_, grad_.data());
+    const PretrainBatchScore score = ScorePretrainBatch(
+        o_, logits.data(), batch.labels.data(), o_.batch_size, grad_.data());
+    const double loss = score.loss;
     if (!std::isfinite(loss)) {
       *error = "training diverged at step " + std::to_string(step + 1) +
                " (loss " + std::to_string(loss) +
@@ -305,8 +287,7 @@ class TrainingLoop {
                std::to_string(o_.learning_rate) + ")";
       return false;
     }
-    const int64_t correct = CountCorrect(logits, batch.labels.data(),
-                                         o_.batch_size, per_category_, nullptr);
+    const int64_t correct = score.correct;
     net_->Backward(grad_);
     const double lr = LearningRateAt(step);
     optimizer_->Step(lr);
@@ -353,8 +334,8 @@ class TrainingLoop {
     stats.render_fraction =
         (state_->epoch_render_seconds + epoch_render_seconds_) / seconds;
     const PretrainEvaluation e =
-        EvaluateCrops(held_out_.crops, held_out_.labels, preprocessing_,
-                      per_category_, &val_input_, net_);
+        EvaluateCrops(held_out_.crops, held_out_.labels, preprocessing_, o_,
+                      &val_input_, net_);
     stats.val_loss = e.loss;
     stats.val_accuracy = e.accuracy;
     stats.val_category_accuracy = e.category_accuracy;
@@ -377,7 +358,7 @@ class TrainingLoop {
                std::to_string(stats.val_category_accuracy).substr(0, 6))
                   .c_str()
             : "",
-        1.0 / num_classes_, stats.seconds, stats.images_per_second,
+        PretrainChanceAccuracy(o_), stats.seconds, stats.images_per_second,
         100 * stats.render_fraction);
   }
 
@@ -408,7 +389,7 @@ class TrainingLoop {
         state_->epoch_render_seconds + epoch_render_seconds_;
     saved.total_seconds = state_->total_seconds + run_seconds;
     SaveCheckpoint(o_.checkpoint, fingerprint_, *net_, *optimizer_, saved);
-    return WriteLogs(o_, saved, num_classes_, error);
+    return WriteLogs(o_, saved, error);
   }
 
   const PretrainOptions& o_;
@@ -420,7 +401,7 @@ class TrainingLoop {
   network::Network* net_;
   network::Optimizer* optimizer_;
   PretrainState* state_;
-  const int side_, num_classes_, per_category_;
+  const int side_, num_classes_;
   const int64_t steps_per_epoch_, total_steps_, first_step_;
   network::LearningRateSchedule schedule_;
   network::Tensor grad_;       // [B, classes]
@@ -445,8 +426,7 @@ bool SaveTrainedModel(const PretrainOptions& o, network::Network& net,
   metadata.preprocessing = preprocessing;
   std::ostringstream source;
   source << "posereg pretrain: " << PretrainTargetName(o.target) << " ("
-         << PretrainNumClasses(o) << " classes, output k = category k / "
-         << PretrainClassesPerCategory(o) << "), crop context_padding "
+         << PretrainOutputLayout(o) << "), crop context_padding "
          << o.context_padding << " warp, settings " << fingerprint;
   metadata.source = source.str();
   return network::SaveModel(o.out, net, metadata, error);
@@ -467,54 +447,6 @@ uint64_t PretrainSeed(std::initializer_list<uint64_t> values) {
   return h;
 }
 
-bool ParsePretrainTarget(const std::string& name, PretrainTarget* target) {
-  if (name == "instance") {
-    *target = PretrainTarget::kInstance;
-  } else if (name == "category") {
-    *target = PretrainTarget::kCategory;
-  } else if (name == "instance_view") {
-    *target = PretrainTarget::kInstanceView;
-  } else {
-    return false;
-  }
-  return true;
-}
-
-const char* PretrainTargetName(PretrainTarget target) {
-  switch (target) {
-    case PretrainTarget::kInstance:
-      return "instance";
-    case PretrainTarget::kCategory:
-      return "category";
-    case PretrainTarget::kInstanceView:
-      return "instance_view";
-  }
-  return "?";
-}
-
-int AzimuthBin(double azimuth_degrees, int bins) {
-  const double width = 360.0 / bins;
-  const double wrapped =
-      std::fmod(std::fmod(azimuth_degrees + width / 2, 360.0) + 360.0, 360.0);
-  return std::min(static_cast<int>(wrapped / width), bins - 1);
-}
-
-int PretrainClassesPerCategory(const PretrainOptions& options) {
-  switch (options.target) {
-    case PretrainTarget::kInstance:
-      return options.cad_per_class;
-    case PretrainTarget::kCategory:
-      return 1;
-    case PretrainTarget::kInstanceView:
-      return options.cad_per_class * options.view_bins;
-  }
-  return 1;
-}
-
-int PretrainNumClasses(const PretrainOptions& options) {
-  return kNumCategories * PretrainClassesPerCategory(options);
-}
-
 void PretrainOptions::ResolvePaths() {
   if (checkpoint.empty()) checkpoint = out + ".ckpt.h5";
   if (log_csv.empty()) log_csv = out + ".log.csv";
@@ -533,6 +465,8 @@ nlohmann::json PretrainOptions::ToJson() const {
       {"target", PretrainTargetName(target)},
       {"cad_per_class", cad_per_class},
       {"view_bins", view_bins},
+      {"elevation_bins", elevation_bins},
+      {"theta_bins", theta_bins},
       {"cad_seed", cad_seed},
       {"render_size", render_size},
       {"supersample", supersample},
@@ -586,6 +520,12 @@ bool PretrainOptions::Check(std::string* error) const {
   if (view_bins < 1 || view_bins > 72)
     return fail("view_bins must be in [1, 72], got " +
                 std::to_string(view_bins));
+  if (elevation_bins < 1 || elevation_bins > 36)
+    return fail("elevation_bins must be in [1, 36], got " +
+                std::to_string(elevation_bins));
+  if (theta_bins < 1 || theta_bins > 36)
+    return fail("theta_bins must be in [1, 36], got " +
+                std::to_string(theta_bins));
   if (cad_per_class < 1 || cad_per_class > 100)
     return fail("cad_per_class must be in [1, 100], got " +
                 std::to_string(cad_per_class));
@@ -629,7 +569,7 @@ bool PretrainOptions::Check(std::string* error) const {
     return fail("images_per_epoch must be a positive multiple of batch_size (" +
                 std::to_string(batch_size) + "), got " +
                 std::to_string(images_per_epoch));
-  if (val_images < kNumCategories)
+  if (val_images < kPretrainCategories)
     return fail("val_images must be >= 12 (one per category), got " +
                 std::to_string(val_images));
   if (optimizer != "sgd" && optimizer != "adam")
@@ -768,7 +708,7 @@ bool Pretrain(const PretrainOptions& options_in, PretrainResult* result,
       return false;
     PretrainState saved = state;
     saved.total_seconds = result->total_seconds;
-    if (!WriteLogs(o, saved, num_classes, error)) return false;
+    if (!WriteLogs(o, saved, error)) return false;
     std::remove(o.checkpoint.c_str());  // superseded by the model
     result->finished = true;
   } catch (const std::exception& e) {
@@ -811,8 +751,8 @@ bool EvaluatePretrainedNetwork(const PretrainOptions& options,
     RenderHeldOut(renderer, seed, num_images, &crops, &labels);
     network::Tensor buffer(
         network::Shape{std::min(num_images, 64), 3, input[1], input[2]});
-    *result = EvaluateCrops(crops, labels, preprocessing,
-                            PretrainClassesPerCategory(options), &buffer, net);
+    *result =
+        EvaluateCrops(crops, labels, preprocessing, options, &buffer, net);
   } catch (const std::exception& e) {
     *error = e.what();
     return false;

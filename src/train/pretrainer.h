@@ -6,11 +6,12 @@
 // Pretext task. Every training image is a fresh render of a procedural CAD
 // instance (src/render/) at a random viewpoint (a mix of the uniform and
 // the real-like sampler), over a random background, with random colours,
-// textures and lights and optional occluders and truncation. The label is
-// the CAD instance across all categories (class_id * cad_per_class +
-// instance, 12 x 8 = 96 classes by default) or the category (12): telling
-// instances of one category apart needs shape detail, which is what pose
-// features need too.
+// textures and lights and optional occluders and truncation. The label
+// (src/train/pretrain_target.h) is the CAD instance and its azimuth bin
+// (instance_view, the default), the instance alone, the category, or the
+// category with its azimuth, elevation and theta bins (viewpoint): telling
+// instances of one category apart needs shape detail, and the viewpoint
+// bins keep in the features the pose the heads must regress.
 //
 // Input. As the feature cache tool does: the object's box (the rendered
 // silhouette's box) padded with `context_padding` of its size on each side,
@@ -44,20 +45,9 @@
 
 #include "network/model_file.h"
 #include "network/network.h"
+#include "src/train/pretrain_target.h"
 
 namespace posereg::train {
-
-enum class PretrainTarget {
-  kInstance,  // class_id * cad_per_class + instance
-  kCategory,  // class_id
-  // (class_id * cad_per_class + instance) * view_bins + azimuth bin: a
-  // classifier that must also tell the viewpoint (as Su et al.'s Render for
-  // CNN classifies viewpoint bins); an instance classifier alone learns
-  // features invariant to the pose the heads must regress.
-  kInstanceView,
-};
-bool ParsePretrainTarget(const std::string& name, PretrainTarget* target);
-const char* PretrainTargetName(PretrainTarget target);
 
 struct PretrainOptions {
   // Architecture JSON; its last layer must be an inner product, whose
@@ -72,9 +62,12 @@ struct PretrainOptions {
   // Task and data.
   PretrainTarget target = PretrainTarget::kInstanceView;
   int cad_per_class = 8;
-  // kInstanceView: azimuth bins of 360 / view_bins degrees, bin 0 centred on
-  // azimuth 0.
+  // kInstanceView and kViewpoint: azimuth bins of 360 / view_bins degrees,
+  // bin 0 centred on azimuth 0.
   int view_bins = 8;
+  // kViewpoint: elevation and theta bins (pretrain_target.h gives ranges).
+  int elevation_bins = 8;
+  int theta_bins = 6;
   // The CAD seed of `posereg render` defaults to 1; pretraining uses other
   // instances by default so that its shapes are not the benchmark's.
   uint64_t cad_seed = 1001;
@@ -132,12 +125,6 @@ struct PretrainOptions {
   static const std::vector<std::string>& NonResultFields();
 };
 
-// kInstanceView's bin of an azimuth: bins of 360 / bins degrees, bin 0
-// centred on azimuth 0 ([-w/2, w/2)), any azimuth wrapped into [0, 360).
-int AzimuthBin(double azimuth_degrees, int bins);
-// Consecutive labels per category: label / this = category.
-int PretrainClassesPerCategory(const PretrainOptions& options);
-
 struct PretrainEpochStats {
   int epoch = 0;             // 1-based
   int64_t steps = 0;         // global steps at the end of the epoch
@@ -194,8 +181,6 @@ bool Pretrain(const PretrainOptions& options, PretrainResult* result,
 bool PretrainArchitecture(const PretrainOptions& options,
                           network::ArchitectureSpec* spec, std::string* error);
 
-int PretrainNumClasses(const PretrainOptions& options);
-
 // The seed of one random draw from a list of integers, e.g. (seed, stream,
 // epoch, index) for training image `index` of `epoch`: distinct lists give
 // distinct seeds (up to 64-bit hash collisions).
@@ -218,11 +203,11 @@ bool EvaluatePretrainedNetwork(const PretrainOptions& options,
 // images seen. 8-bit BGR.
 cv::Mat DrawPretrainCurves(const std::vector<PretrainEpochStats>& epochs,
                            const std::vector<PretrainStepLog>& steps,
-                           int num_classes, int batch_size);
+                           const PretrainOptions& options);
 bool WritePretrainCurves(const std::string& path,
                          const std::vector<PretrainEpochStats>& epochs,
                          const std::vector<PretrainStepLog>& steps,
-                         int num_classes, int batch_size, std::string* error);
+                         const PretrainOptions& options, std::string* error);
 // Reads the two CSV logs a run writes (log_csv, steps_csv); false with
 // *error naming the file and line.
 bool ReadPretrainLogs(const std::string& log_csv, const std::string& steps_csv,

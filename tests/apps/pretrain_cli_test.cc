@@ -42,7 +42,7 @@ TEST_F(PretrainCliTest, CliRejectsBadFlags) {
        "pretrain: --epochs must be >= 1, got 0"},
       {"pretrain --target=pose" + out, 1,
        "pretrain: --target: unknown value 'pose' (instance, instance_view, "
-       "category)"},
+       "category, viewpoint)"},
       {"pretrain --batch_size=64 --images_per_epoch=100" + out, 1,
        "--images_per_epoch must be a positive multiple of batch_size (64)"},
       {"pretrain --optimizer=lbfgs" + out, 1,

@@ -61,26 +61,6 @@ class PretrainerTest : public ::testing::Test {
   std::string arch_;
 };
 
-TEST(PretrainTargetTest, AzimuthBinsAreCentredOnZeroAndWrap) {
-  EXPECT_EQ(AzimuthBin(0, 8), 0);
-  EXPECT_EQ(AzimuthBin(22.4, 8), 0);
-  EXPECT_EQ(AzimuthBin(22.6, 8), 1);
-  EXPECT_EQ(AzimuthBin(-22.4, 8), 0);  // = 337.6
-  EXPECT_EQ(AzimuthBin(337.4, 8), 7);
-  EXPECT_EQ(AzimuthBin(180, 8), 4);
-  EXPECT_EQ(AzimuthBin(720 + 90, 8), 2);
-  EXPECT_EQ(AzimuthBin(-90, 8), 6);
-  EXPECT_EQ(AzimuthBin(359.999, 1), 0);
-  PretrainOptions o;
-  o.target = PretrainTarget::kInstanceView;
-  o.cad_per_class = 3;
-  o.view_bins = 8;
-  EXPECT_EQ(PretrainClassesPerCategory(o), 24);
-  EXPECT_EQ(PretrainNumClasses(o), 12 * 24);
-  o.target = PretrainTarget::kInstance;
-  EXPECT_EQ(PretrainNumClasses(o), 36);
-}
-
 // Every training image of the shipped schedule (10 epochs x 12800) and every
 // held-out image has its own seed: no image repeats, and none is shared by
 // the training and the held-out streams.
@@ -139,6 +119,40 @@ TEST_F(PretrainerTest, TinyRunLowersTheLoss) {
       << error;
   EXPECT_NEAR(eval.accuracy, result.epochs[3].val_accuracy, 1e-12);
   EXPECT_NEAR(eval.loss, result.epochs[3].val_loss, 1e-5);
+}
+
+// The factorised viewpoint target trains through the same loop: the loss
+// starts at the uniform prediction's and falls, and the classifier has the
+// category and per-category angle outputs.
+TEST_F(PretrainerTest, ViewpointTargetLearns) {
+  PretrainOptions o = Tiny("viewpoint");
+  o.target = PretrainTarget::kViewpoint;
+  o.view_bins = 4;
+  o.elevation_bins = 2;
+  o.theta_bins = 2;
+  o.epochs = 6;
+  PretrainResult result;
+  std::string error;
+  ASSERT_TRUE(Pretrain(o, &result, &error)) << error;
+  ASSERT_TRUE(result.finished);
+  EXPECT_EQ(result.num_classes, 12 + 12 * 8);
+  const double first = result.step_log.front().loss;
+  const double last = result.step_log.back().loss;
+  EXPECT_NEAR(first, PretrainUniformLoss(o), 0.2);
+  EXPECT_LT(last, first - 0.3) << "first window " << first << ", last " << last;
+  EXPECT_LT(result.epochs.back().val_loss, PretrainUniformLoss(o) - 0.2);
+  std::printf(
+      "viewpoint: loss %.3f -> %.3f, held-out azimuth acc %.3f, category "
+      "%.3f\n",
+      first, last, result.epochs.back().val_accuracy,
+      result.epochs.back().val_category_accuracy);
+  network::ModelMetadata metadata;
+  auto net = network::LoadModel(o.out, &error, &metadata);
+  ASSERT_NE(net, nullptr) << error;
+  EXPECT_EQ(net->output_shape(), (network::Shape{12 + 12 * 8}));
+  EXPECT_NE(metadata.source.find("viewpoint (108 outputs, category softmax"),
+            std::string::npos)
+      << metadata.source;
 }
 
 TEST_F(PretrainerTest, ResumeReproducesAnUninterruptedRun) {
