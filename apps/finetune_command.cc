@@ -44,6 +44,12 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add(
       "finetune_flip", &o.flip,
       "Mirror each sample with probability 1/2 (label R(-az, el, -theta))");
+  flags->Add("finetune_box_shift", &o.box_shift,
+             "Training crops: random box centre shift, fraction of the crop "
+             "side, drawn every epoch (0: the cached crops)");
+  flags->Add("finetune_box_scale", &o.box_scale,
+             "Training crops: box side times exp(U(-s, s)), drawn every "
+             "epoch");
   flags->Add("max_objects", &o.max_objects,
              "Use only the first n objects (0: all)");
   flags->Add("finetune_val_split", &o.val_split,
@@ -130,13 +136,12 @@ int RunFinetune(int argc, char** argv) {
       static_cast<long long>(result.skipped), result.initial_loss,
       result.final_loss, result.initial_loss * 57.29577951308232,
       result.final_loss * 57.29577951308232,
-      validated ? ("kept the weights of epoch " +
-                   std::to_string(result.kept_epoch) +
-                   " (best validation MedErr)\n")
-                      .c_str()
-                : "",
-      result.model_path.c_str(),
-      result.heads_path.c_str());
+      validated
+          ? ("kept the weights of epoch " + std::to_string(result.kept_epoch) +
+             " (best validation MedErr)\n")
+                .c_str()
+          : "",
+      result.model_path.c_str(), result.heads_path.c_str());
   return 0;
 }
 

@@ -3,6 +3,7 @@
 #include <glog/logging.h>
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -14,6 +15,7 @@
 
 #include "network/model_file.h"
 #include "network/optimizer.h"
+#include "src/augment/crop.h"
 #include "src/data/dataset.h"
 #include "src/data/pascal3d_types.h"
 #include "src/eval/metrics.h"
@@ -51,18 +53,22 @@ std::string Fingerprint(const FinetuneOptions& o, int64_t samples) {
   return j.dump();
 }
 
-// A batch: sample indices of one head and whether each is mirrored.
+// A batch: sample indices of one head, whether each is mirrored and, with
+// box jitter, its draws (shift x, shift y, log-scale) in [-1, 1].
 struct Batch {
   int head = 0;
   std::vector<int> samples;
   std::vector<uint8_t> mirrored;
+  std::vector<std::array<double, 3>> jitter;
 };
 
-// The epoch's batches; depends only on (seed, epoch).
+// The epoch's batches; depends only on (seed, epoch). The jitter draws have
+// their own stream: the batches and flips are the same with or without.
 std::vector<Batch> MakeBatches(const std::vector<Sample>& samples,
                                int num_heads, int batch_size, bool flip,
-                               uint64_t seed, int epoch) {
+                               bool jitter, uint64_t seed, int epoch) {
   std::mt19937_64 rng(seed * 1000003ULL + static_cast<uint64_t>(epoch));
+  std::mt19937_64 jitter_rng(~(seed * 1000003ULL + uint64_t(epoch)));
   std::vector<std::vector<int>> by_head(num_heads);
   for (int i = 0; i < static_cast<int>(samples.size()); ++i)
     by_head[samples[i].head].push_back(i);
@@ -76,13 +82,37 @@ std::vector<Batch> MakeBatches(const std::vector<Sample>& samples,
       b.head = h;
       b.samples.assign(by_head[h].begin() + begin, by_head[h].begin() + end);
       std::bernoulli_distribution coin(0.5);
-      for (size_t k = begin; k < end; ++k)
+      std::uniform_real_distribution<double> unit(-1, 1);
+      for (size_t k = begin; k < end; ++k) {
         b.mirrored.push_back(flip && coin(rng));
+        if (jitter) {
+          b.jitter.push_back(
+              {unit(jitter_rng), unit(jitter_rng), unit(jitter_rng)});
+        }
+      }
       batches.push_back(std::move(b));
     }
   }
   std::shuffle(batches.begin(), batches.end(), rng);
   return batches;
+}
+
+// The crop re-cut by the box jitter draws `u` (FinetuneOptions::box_shift).
+void JitterCrop(const cv::Mat& crop, const std::array<double, 3>& u,
+                double box_shift, double box_scale, cv::Mat* out) {
+  const double side = crop.cols;
+  augment::CropOptions options;
+  options.output_size = crop.cols;
+  options.context_padding = 0;
+  options.resize = augment::ResizeMode::kWarp;
+  options.border = augment::BorderMode::kReplicate;
+  // Pixel centres run 0..S-1, so the crop's centre is (S - 1) / 2.
+  const Eigen::Vector2d centre = Eigen::Vector2d::Constant((side - 1) / 2) +
+                                 box_shift * side * Eigen::Vector2d(u[0], u[1]);
+  const Eigen::Vector2d size =
+      Eigen::Vector2d::Constant(side * std::exp(box_scale * u[2]));
+  augment::ApplyCropWarp(crop, augment::CropWarpAt(centre, size, options),
+                         options, out);
 }
 
 }  // namespace
@@ -144,6 +174,8 @@ nlohmann::json FinetuneOptions::ToJson() const {
       {"weight_decay", weight_decay},
       {"rescale_heads", rescale_heads},
       {"flip", flip},
+      {"box_shift", box_shift},
+      {"box_scale", box_scale},
       {"seed", seed},
       {"max_objects", max_objects},
       {"max_epochs_this_run", max_epochs_this_run},
@@ -187,6 +219,12 @@ bool FinetuneOptions::Check(std::string* error) const {
   if (!(learning_rate > 0)) return fail("--learning_rate must be positive");
   if (!(feature_lr_scale >= 0)) return fail("--feature_lr_scale must be >= 0");
   if (!(context_padding >= 0)) return fail("--context_padding must be >= 0");
+  if (!(box_shift >= 0 && box_shift <= 0.5))
+    return fail("--box_shift must be in [0, 0.5], got " +
+                std::to_string(box_shift));
+  if (!(box_scale >= 0 && box_scale <= 1))
+    return fail("--box_scale must be in [0, 1], got " +
+                std::to_string(box_scale));
   if (max_objects < 0 || max_epochs_this_run < 0)
     return fail("limits must be >= 0");
   network::LearningRateSchedule s;
@@ -386,6 +424,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     // Buffers reused by every step.
     const int64_t crop_floats = 3LL * side * side;
     network::Tensor images(network::Shape{batch, 3, side, side});
+    cv::Mat jittered;  // reused: one box-jittered training crop
     std::vector<int> class_ids(batch);
     std::vector<RotationTarget> targets;
     targets.reserve(batch);
@@ -395,8 +434,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     // Mean weighted loss over a set (direct crops), inference mode; with
     // mederr, also the mean over its categories of their MedErr (degrees).
     auto evaluate = [&](const std::vector<Sample>& set,
-                        const std::vector<double>& set_weight,
-                        double* mederr) {
+                        const std::vector<double>& set_weight, double* mederr) {
       model.SetTraining(false);
       double total = 0;
       std::vector<std::vector<double>> errors(num_heads);
@@ -553,7 +591,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
             static_cast<int>(file.GetIntAttribute("/", "epochs_done"));
         result->initial_loss = file.GetDoubleAttribute("/", "initial_loss");
         if (validate && file.HasAttribute("/", "best_epoch")) {
-          best_epoch = static_cast<int>(file.GetIntAttribute("/", "best_epoch"));
+          best_epoch =
+              static_cast<int>(file.GetIntAttribute("/", "best_epoch"));
           best_val = file.GetDoubleAttribute("/", "best_val_mederr_deg");
           result->initial_val_loss =
               file.GetDoubleAttribute("/", "initial_val_loss");
@@ -594,7 +633,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       if (o.stop_requested && o.stop_requested->load()) break;
       const Clock::time_point start = Clock::now();
       const std::vector<Batch> batches =
-          MakeBatches(samples, num_heads, batch, o.flip, o.seed, epoch);
+          MakeBatches(samples, num_heads, batch, o.flip,
+                      o.box_shift > 0 || o.box_scale > 0, o.seed, epoch);
       const double lr = schedule.At(epoch);
       // The heads' BatchNorm runs on population statistics refreshed at
       // every epoch (inference mode, "frozen BN"), not on the statistics of
@@ -617,7 +657,13 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         for (int r = 0; r < rows; ++r) {
           const Sample& s = samples[bt.samples[r]];
           const int k = bt.mirrored[r] ? 1 : 0;
-          features::NormalizeCrop(s.crop[k], metadata.preprocessing,
+          const cv::Mat* crop = &s.crop[k];
+          if (!bt.jitter.empty()) {
+            JitterCrop(*crop, bt.jitter[r], o.box_shift, o.box_scale,
+                       &jittered);
+            crop = &jittered;
+          }
+          features::NormalizeCrop(*crop, metadata.preprocessing,
                                   images.data() + r * crop_floats);
           class_ids[r] = s.head;
           targets.emplace_back(s.rotation[k]);

@@ -77,6 +77,13 @@ struct FinetuneOptions {
   // function, and a step moves every head by a comparable amount).
   bool rescale_heads = true;
   bool flip = true;
+  // Box jitter of the training crops, drawn anew every epoch as pretraining
+  // jitters its boxes: each crop is re-cut from itself around a centre
+  // shifted by U(-box_shift, box_shift) of its side on each axis, with a side
+  // scaled by exp(U(-box_scale, box_scale)), warped back to S x S with
+  // replicated borders. 0, 0: the crops as cached.
+  double box_shift = 0;
+  double box_scale = 0;
   uint64_t seed = 1;
   int max_objects = 0;  // 0: all; else the first n objects (quick runs)
   // Stop this invocation after this many epochs (0: no limit), leaving a

@@ -91,6 +91,26 @@ class FinetuneRunTest : public ::testing::Test {
 };
 std::string FinetuneRunTest::dir_;
 
+// Parameters (of all heads) that differ between two heads files of the
+// same classes.
+int64_t CountDifferentParameters(const std::string& path_a,
+                                 const std::string& path_b) {
+  const HeadSet a = LoadHeads(path_a), b = LoadHeads(path_b);
+  EXPECT_EQ(a.heads.size(), b.heads.size());
+  int64_t different = 0;
+  for (size_t c = 0; c < a.heads.size() && c < b.heads.size(); ++c) {
+    if (!a.heads[c] || !b.heads[c]) {
+      ADD_FAILURE() << "no head for " << a.class_names[c];
+      continue;
+    }
+    for (int64_t k = 0; k < a.heads[c]->num_parameters(); ++k) {
+      different += a.heads[c]->flat_parameters().data()[k] !=
+                   b.heads[c]->flat_parameters().data()[k];
+    }
+  }
+  return different;
+}
+
 TEST_F(FinetuneRunTest, LowersTheTrainingLossAndResumesExactly) {
   FinetuneResult straight;
   std::string error;
@@ -116,17 +136,41 @@ TEST_F(FinetuneRunTest, LowersTheTrainingLossAndResumesExactly) {
   ASSERT_TRUE(resumed.finished);
   EXPECT_TRUE(resumed.resumed);
   EXPECT_EQ(resumed.final_loss, straight.final_loss);
-  const HeadSet a = LoadHeads(straight.heads_path),
-                b = LoadHeads(resumed.heads_path);
-  ASSERT_EQ(a.heads.size(), b.heads.size());
-  for (size_t c = 0; c < a.heads.size(); ++c) {
-    ASSERT_TRUE(a.heads[c] && b.heads[c]);
-    for (int64_t k = 0; k < a.heads[c]->num_parameters(); ++k) {
-      ASSERT_EQ(a.heads[c]->flat_parameters().data()[k],
-                b.heads[c]->flat_parameters().data()[k])
-          << a.class_names[c] << " parameter " << k;
-    }
-  }
+  EXPECT_EQ(CountDifferentParameters(straight.heads_path, resumed.heads_path),
+            0);
+}
+
+// Box jitter re-cuts every training crop each epoch: the heads differ from
+// those of the same run without it, and an interrupted run still resumes
+// to the same weights (the draws depend on seed and epoch only).
+TEST_F(FinetuneRunTest, BoxJitterChangesTheCropsAndResumesExactly) {
+  std::string error;
+  FinetuneOptions plain = Options(dir_ + "/ft_plain2");
+  plain.epochs = 2;
+  FinetuneResult unjittered;
+  ASSERT_TRUE(Finetune(plain, &unjittered, &error)) << error;
+  FinetuneOptions o = Options(dir_ + "/ft_jitter");
+  o.epochs = 2;
+  o.box_shift = 0.05;
+  o.box_scale = 0.1;
+  FinetuneResult straight;
+  ASSERT_TRUE(Finetune(o, &straight, &error)) << error;
+  ASSERT_TRUE(straight.finished);
+  EXPECT_GT(
+      CountDifferentParameters(unjittered.heads_path, straight.heads_path), 0);
+
+  FinetuneOptions first = o;
+  first.out_dir = dir_ + "/ft_jitter_resumed";
+  first.max_epochs_this_run = 1;
+  FinetuneResult partial, resumed;
+  ASSERT_TRUE(Finetune(first, &partial, &error)) << error;
+  EXPECT_FALSE(partial.finished);
+  first.max_epochs_this_run = 0;
+  ASSERT_TRUE(Finetune(first, &resumed, &error)) << error;
+  ASSERT_TRUE(resumed.finished && resumed.resumed);
+  EXPECT_EQ(resumed.final_loss, straight.final_loss);
+  EXPECT_EQ(CountDifferentParameters(straight.heads_path, resumed.heads_path),
+            0);
 }
 
 TEST_F(FinetuneRunTest, BadOptionsAreOneClearError) {
@@ -136,6 +180,12 @@ TEST_F(FinetuneRunTest, BadOptionsAreOneClearError) {
   o.optimizer = "rmsprop";
   EXPECT_FALSE(Finetune(o, &result, &error));
   EXPECT_NE(error.find("--optimizer"), std::string::npos) << error;
+  o = Options(dir_ + "/ft_bad");
+  o.box_shift = 0.6;
+  EXPECT_FALSE(Finetune(o, &result, &error));
+  EXPECT_NE(error.find("box_shift must be in [0, 0.5], got 0.6"),
+            std::string::npos)
+      << error;
   o = Options(dir_ + "/ft_bad");
   o.heads = dir_ + "/missing.h5";
   EXPECT_FALSE(Finetune(o, &result, &error));
