@@ -20,8 +20,8 @@ struct PretrainCommandOptions {
   std::string out;
   uint64_t seed = 1;
   std::string arch;
-  std::string target = "instance_view";
-  int view_bins = 8;
+  std::string target = "viewpoint";
+  int view_bins = 24;
   int elevation_bins = 8;
   int theta_bins = 6;
   int cad_per_class = 8;
@@ -37,13 +37,13 @@ struct PretrainCommandOptions {
   double box_scale = 0.1;
   double flip = 0.5;
   int render_threads = 1;
-  int epochs = 10;
+  int epochs = 20;
   int images_per_epoch = 12800;
   int val_images = 1920;
   int batch_size = 64;
   std::string optimizer = "adam";
   double learning_rate = 1e-3;
-  std::string schedule = "step:4:0.3";
+  std::string schedule = "step:8:0.3";
   double dropout = 0;
   int warmup_steps = 100;
   double momentum = 0.9;
@@ -244,11 +244,11 @@ int RunPretrain(int argc, char** argv) {
                 e.val_category_accuracy, e.images_per_second);
   }
   std::printf(
-      "model written to %s (%d classes, chance %.4f); %straining time "
-      "%.1f min; logs %s, %s\n",
-      o.out.c_str(), result.num_classes, 1.0 / result.num_classes,
-      result.resumed ? "total " : "", result.total_seconds / 60,
-      o.log_csv.c_str(), o.steps_csv.c_str());
+      "model written to %s (%d outputs; %s at chance %.4f); %straining "
+      "time %.1f min; logs %s, %s\n",
+      o.out.c_str(), result.num_classes, train::PretrainAccuracyName(o).c_str(),
+      train::PretrainChanceAccuracy(o), result.resumed ? "total " : "",
+      result.total_seconds / 60, o.log_csv.c_str(), o.steps_csv.c_str());
   return 0;
 }
 
@@ -259,10 +259,10 @@ POSEREG_COMMAND(
     "Train the feature network from scratch as a classifier of rendered CAD "
     "instances and viewpoints",
     "posereg pretrain --out=MODEL.h5 [--arch=data/arch/vggm_small.json]\n"
-    "                 [--target=instance_view|instance|category|viewpoint] "
-    "[--epochs=10]\n"
+    "                 [--target=viewpoint|instance_view|instance|category] "
+    "[--epochs=20]\n"
     "                 [--images_per_epoch=12800] [--batch_size=64]\n"
-    "                 [--learning_rate=0.001] [--schedule=step:4:0.3]\n\n"
+    "                 [--learning_rate=0.001] [--schedule=step:8:0.3]\n\n"
     "Renders fresh images every epoch (procedural CAD, random viewpoints,\n"
     "backgrounds, lights, occluders), crops the object box with context,\n"
     "and trains with softmax cross-entropy; held-out accuracy per epoch.\n"

@@ -7,11 +7,11 @@
 // instance (src/render/) at a random viewpoint (a mix of the uniform and
 // the real-like sampler), over a random background, with random colours,
 // textures and lights and optional occluders and truncation. The label
-// (src/train/pretrain_target.h) is the CAD instance and its azimuth bin
-// (instance_view, the default), the instance alone, the category, or the
-// category with its azimuth, elevation and theta bins (viewpoint): telling
-// instances of one category apart needs shape detail, and the viewpoint
-// bins keep in the features the pose the heads must regress.
+// (src/train/pretrain_target.h) is the category with its azimuth,
+// elevation and theta bins (viewpoint, the default), the CAD instance and
+// its azimuth bin (instance_view), the instance alone, or the category: the
+// viewpoint bins keep in the features the pose the heads must regress, and
+// telling instances apart needs shape detail.
 //
 // Input. As the feature cache tool does: the object's box (the rendered
 // silhouette's box) padded with `context_padding` of its size on each side,
@@ -60,11 +60,11 @@ struct PretrainOptions {
   std::string curves_png;  // training curves; empty: <out>.curves.png
 
   // Task and data.
-  PretrainTarget target = PretrainTarget::kInstanceView;
+  PretrainTarget target = PretrainTarget::kViewpoint;
   int cad_per_class = 8;
   // kInstanceView and kViewpoint: azimuth bins of 360 / view_bins degrees,
   // bin 0 centred on azimuth 0.
-  int view_bins = 8;
+  int view_bins = 24;
   // kViewpoint: elevation and theta bins (pretrain_target.h gives ranges).
   int elevation_bins = 8;
   int theta_bins = 6;
@@ -86,14 +86,14 @@ struct PretrainOptions {
   int render_threads = 1;
 
   // Schedule.
-  int epochs = 10;
+  int epochs = 20;
   int images_per_epoch = 12800;
   int val_images = 1920;
   int batch_size = 64;
   std::string optimizer = "adam";  // adam | sgd
   double learning_rate = 1e-3;
   // LearningRateSchedule text over epochs: constant | inverse | step:n:g.
-  std::string schedule = "step:4:0.3";
+  std::string schedule = "step:8:0.3";
   // Dropout ratio of every dropout layer; < 0 keeps the architecture's.
   // (Every image is a fresh render, so the data never repeat and the
   // regularisation dropout gives on ImageNet is less needed.)

@@ -61,13 +61,13 @@ class PretrainerTest : public ::testing::Test {
   std::string arch_;
 };
 
-// Every training image of the shipped schedule (10 epochs x 12800) and every
+// Every training image of the shipped schedule (20 epochs x 12800) and every
 // held-out image has its own seed: no image repeats, and none is shared by
 // the training and the held-out streams.
 TEST(PretrainSeedTest, TrainingAndHeldOutImagesAreDistinct) {
   std::set<uint64_t> seeds;
   int64_t draws = 0;
-  for (uint64_t epoch = 0; epoch < 10; ++epoch) {
+  for (uint64_t epoch = 0; epoch < 20; ++epoch) {
     for (uint64_t i = 0; i < 12800; ++i, ++draws)
       seeds.insert(PretrainSeed({1, 1, epoch, i}));
   }
@@ -328,25 +328,30 @@ TEST(ShippedModelTest, LoadsAndClassifiesHeldOutRenders) {
   ASSERT_EQ(fc6.shape(), (network::Shape{2, 1024}));
   for (int64_t i = 0; i < fc6.size(); ++i) ASSERT_TRUE(std::isfinite(fc6[i]));
 
-  auto classifier = network::LoadModel(path, &error);
-  ASSERT_NE(classifier, nullptr) << error;
-  EXPECT_EQ(classifier->output_shape(), (network::Shape{768}));
   PretrainOptions shipped;  // the defaults are the shipped run's data settings
   shipped.architecture = "unused";
   shipped.out = "unused";
+  auto classifier = network::LoadModel(path, &error);
+  ASSERT_NE(classifier, nullptr) << error;
+  EXPECT_EQ(classifier->output_shape(),
+            (network::Shape{PretrainNumClasses(shipped)}));
+  EXPECT_NE(metadata.source.find(std::string("posereg pretrain: ") +
+                                 PretrainTargetName(shipped.target)),
+            std::string::npos)
+      << metadata.source;
   PretrainEvaluation eval;
   ASSERT_TRUE(EvaluatePretrainedNetwork(shipped, pre, 240, /*seed=*/777,
                                         classifier.get(), &eval, &error))
       << error;
-  // Target instance x azimuth bin: chance is 1/768 = 0.0013 (held-out
-  // accuracy at the end of training 0.115) and 1/12 = 0.083 for the category
-  // (0.810).
+  // Viewpoint target: chance is 1/24 = 0.042 for the azimuth bin (held-out
+  // accuracy at the end of training: data/models/README.md) and 1/12 =
+  // 0.083 for the category.
   std::printf(
-      "shipped model on %d fresh renders: loss %.4f, instance x view %.4f, "
+      "shipped model on %d fresh renders: loss %.4f, azimuth bin %.4f, "
       "category %.4f\n",
       eval.images, eval.loss, eval.accuracy, eval.category_accuracy);
-  EXPECT_GT(eval.accuracy, 0.06) << "loss " << eval.loss;
-  EXPECT_GT(eval.category_accuracy, 0.65);
+  EXPECT_GT(eval.accuracy, 0.15) << "loss " << eval.loss;
+  EXPECT_GT(eval.category_accuracy, 0.7);
 }
 
 }  // namespace
