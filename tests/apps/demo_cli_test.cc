@@ -2,10 +2,11 @@
 // the shipped default network: its error must be well below chance (random
 // rotations have a median geodesic error near 126 degrees), and the Ceres
 // heads must beat the constant per-category mean-rotation predictor on every
-// category of the test set. Issue 15 also asks that fine-tuning not make the
-// heads worse on the test set; it does not hold yet (measured 30.85 against
-// 29.71 deg on this set, session 6), so the test prints the two figures and
-// asserts for the fine-tuned row what it asserted before: below the constant.
+// category of the test set, and fine-tuning must not make them worse on it
+// (fine-tuning keeps its best validation epoch; on this set, with the
+// viewpoint-pretrained network of session 7, that is epoch 0, the heads it
+// started from: 16.92 deg both. With the network before, an epoch that won
+// on validation lost on test, 30.85 against 29.71 deg).
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -75,6 +76,8 @@ TEST(DemoCliTest, TinyDemoBeatsChanceAndTheMeanRotationBaseline) {
   }
   std::printf("fine-tuned %.2f deg against the heads it starts from %.2f\n",
               mederr["fine-tuned"], mederr["fc6 + ceres_lbfgs heads"]);
+  EXPECT_LE(mederr["fine-tuned"], mederr["fc6 + ceres_lbfgs heads"])
+      << "fine-tuning made the heads worse on the test set";
   EXPECT_TRUE(util::FileExists(out + "/results/medErr.png"));
   EXPECT_TRUE(util::FileExists(out + "/finetuned/model.h5"));
 
