@@ -132,8 +132,8 @@ struct PretrainEpochStats {
   double train_loss = 0;
   double train_accuracy = 0;
   double val_loss = 0;
-  double val_accuracy = 0;           // the target's classes
-  double val_category_accuracy = 0;  // argmax class -> category
+  double val_accuracy = 0;           // PretrainBatchScore::correct
+  double val_category_accuracy = 0;  // PretrainBatchScore::category_correct
   double seconds = 0;                // wall time of the epoch (this run)
   double images_per_second = 0;      // training images per wall second
   double render_fraction = 0;        // share of the epoch spent rendering
@@ -165,8 +165,8 @@ struct PretrainResult {
 struct PretrainEvaluation {
   int images = 0;
   double loss = 0;
-  double accuracy = 0;           // the target's classes
-  double category_accuracy = 0;  // argmax class -> category
+  double accuracy = 0;           // PretrainBatchScore::correct, per image
+  double category_accuracy = 0;  // ::category_correct, per image
 };
 
 // Runs (or resumes from options.checkpoint) the training. Returns false with
