@@ -27,6 +27,7 @@
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
 namespace {
@@ -109,10 +110,8 @@ class CacheCliTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     ASSERT_EQ(kNoFileLocking, 0);
-    root_ = new std::string(::testing::TempDir() + "/posereg_cache_cli_" +
-                            std::to_string(::getpid()));
-    fs::remove_all(*root_);
-    fs::create_directories(*root_);
+    root_dir_ = new test_util::ScopedTempDir("posereg_cache_cli");
+    root_ = &root_dir_->path();
     const Result r = RunPosereg(
         "render --out=" + *root_ +
             "/ds --classes=car,chair --images_per_class=6 --size=128 "
@@ -135,8 +134,9 @@ class CacheCliTest : public ::testing::Test {
         << error;
   }
   static void TearDownTestSuite() {
-    fs::remove_all(*root_);
-    delete root_;
+    delete root_dir_;  // removes the directory
+    root_dir_ = nullptr;
+    root_ = nullptr;
   }
   void SetUp() override {
     if (!fs::exists(POSEREG_BIN)) GTEST_SKIP() << "no binary " << POSEREG_BIN;
@@ -190,10 +190,12 @@ class CacheCliTest : public ::testing::Test {
     return status;
   }
 
-  static std::string* root_;
+  static test_util::ScopedTempDir* root_dir_;
+  static const std::string* root_;  // root_dir_'s path
   std::string dir_;
 };
-std::string* CacheCliTest::root_ = nullptr;
+test_util::ScopedTempDir* CacheCliTest::root_dir_ = nullptr;
+const std::string* CacheCliTest::root_ = nullptr;
 
 TEST_F(CacheCliTest, WritesAFinishedCacheReadableByTheReaderAndH5py) {
   const std::string out = dir_ + "/flip.h5";

@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
 namespace {
@@ -37,13 +38,8 @@ struct RunResult {
 // working cannot hang the test: timeout exits 124.
 RunResult RunPosereg(const std::string& args) {
   RunResult result;
-  char err_path[] = "/tmp/posereg_cli_test_XXXXXX";
-  const int fd = mkstemp(err_path);
-  if (fd < 0) {
-    ADD_FAILURE() << "mkstemp failed";
-    return result;
-  }
-  close(fd);
+  const test_util::ScopedTempDir dir("posereg_cli_test");
+  const std::string err_path = dir.File("stderr");
   const std::string command = "timeout 60 '" + std::string(POSEREG_BIN) + "' " +
                               args + " 2>'" + err_path + "'";
   result.exit_code = posereg::test_util::RunShell(command, &result.out);
@@ -51,7 +47,6 @@ RunResult RunPosereg(const std::string& args) {
   std::stringstream err_text;
   err_text << err.rdbuf();
   result.err = err_text.str();
-  std::remove(err_path);
   return result;
 }
 

@@ -19,6 +19,7 @@
 #include "src/train/solver_comparison.h"
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
 namespace {
@@ -35,9 +36,8 @@ const char* const kVariants[] = {"ceres_lbfgs", "ceres_lm",  "adam",
 class CompareCliTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    dir_ = ::testing::TempDir() + "/compare_cli_" + std::to_string(::getpid());
-    std::string error;
-    ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
+    temp_dir_ = new test_util::ScopedTempDir("compare_cli");
+    dir_ = temp_dir_->path();
     features::SyntheticCacheOptions o;
     o.class_names = {"car", "chair"};
     o.feature_dim = 24;
@@ -59,9 +59,14 @@ class CompareCliTest : public ::testing::Test {
            "--lm_rounds=1 "
            "--lm_lbfgs_iterations=30 --lbfgs_segment=30\"";
   }
-  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+  static void TearDownTestSuite() {
+    delete temp_dir_;  // removes the directory
+    temp_dir_ = nullptr;
+  }
+  static test_util::ScopedTempDir* temp_dir_;
   static std::string dir_;
 };
+test_util::ScopedTempDir* CompareCliTest::temp_dir_ = nullptr;
 std::string CompareCliTest::dir_;
 
 TEST_F(CompareCliTest, RunsEverySolverWritesOutputsAndIsDeterministic) {

@@ -23,6 +23,7 @@
 #include "src/so3/distance.h"
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
 namespace {
@@ -33,10 +34,9 @@ TEST(DemoCliTest, TinyDemoBeatsChanceAndTheMeanRotationBaseline) {
   ASSERT_TRUE(util::FileExists(model))
       << "the default network " << model
       << " is missing (posereg pretrain, data/models/README.md)";
-  const std::string out =
-      std::string(POSEREG_BINARY_DIR) + "/test_tmp/demo_tiny";
+  const test_util::ScopedTempDir dir("demo", test_util::BuildTestTmp());
+  const std::string out = dir.File("demo_tiny");
   std::string output;
-  ASSERT_EQ(test_util::RunShell("rm -rf '" + out + "'", &output), 0);
   ASSERT_EQ(
       test_util::RunPosereg("demo --tiny --quiet --out=" + out, &output, 1200),
       0)
@@ -125,7 +125,6 @@ TEST(DemoCliTest, TinyDemoBeatsChanceAndTheMeanRotationBaseline) {
               errors.size(), median);
   EXPECT_LT(median, 60.0);
   EXPECT_LT(median, 1.5 * mederr["fine-tuned"]);
-  std::filesystem::remove_all(out);
 }
 
 }  // namespace

@@ -16,6 +16,7 @@
 #include <string>
 
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace {
 
@@ -42,13 +43,9 @@ const char kGt[] =
 class EvalCliTest : public testing::Test {
  protected:
   void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           ("posereg_eval_cli_test_" + std::to_string(::getpid()));
-    std::filesystem::remove_all(dir_);
-    std::filesystem::create_directories(dir_);
+    dir_ = temp_dir_.path();
     gt_ = Write("gt.csv", kGt);
   }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
 
   std::string Write(const std::string& name, const std::string& contents) {
     const std::string path = (dir_ / name).string();
@@ -72,6 +69,7 @@ class EvalCliTest : public testing::Test {
     return r.output;
   }
 
+  const posereg::test_util::ScopedTempDir temp_dir_{"posereg_eval_cli_test"};
   std::filesystem::path dir_;
   std::string gt_;
 };

@@ -2,6 +2,7 @@
 // real fixture that the posereg binary makes: render two classes, cache
 // features of a random VGG-M-shaped model, fit heads. (Moved from
 // tests/train/finetuner_test.cc: tests that run the binary live here.)
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -16,9 +17,13 @@
 #include "src/train/finetuner.h"
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
+#include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::train {
 namespace {
+
+using ::testing::HasSubstr;
 
 int RunPosereg(const std::string& args) {
   const std::string command =
@@ -33,13 +38,15 @@ int RunPosereg(const std::string& args) {
 // uninterrupted one does.
 class FinetuneRunTest : public ::testing::Test {
  protected:
-  static void TearDownTestSuite() { std::filesystem::remove_all(dir_); }
+  static void TearDownTestSuite() {
+    delete temp_dir_;  // removes the directory
+    temp_dir_ = nullptr;
+  }
   static void SetUpTestSuite() {
-    dir_ = std::string(POSEREG_BINARY_DIR) + "/test_tmp/finetune_" +
-           std::to_string(::getpid());
-    std::system(("rm -rf '" + dir_ + "'").c_str());
+    temp_dir_ =
+        new test_util::ScopedTempDir("finetune", test_util::BuildTestTmp());
+    dir_ = temp_dir_->path();
     std::string error;
-    ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
     ASSERT_EQ(RunPosereg("render --out=" + dir_ +
                          "/data --classes=car,chair --images_per_class=24 "
                          "--size=96 --split=train --seed=5 --quiet"),
@@ -87,8 +94,10 @@ class FinetuneRunTest : public ::testing::Test {
     o.show_progress = false;
     return o;
   }
+  static test_util::ScopedTempDir* temp_dir_;
   static std::string dir_;
 };
+test_util::ScopedTempDir* FinetuneRunTest::temp_dir_ = nullptr;
 std::string FinetuneRunTest::dir_;
 
 // Parameters (of all heads) that differ between two heads files of the

@@ -19,6 +19,7 @@
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
 namespace {
@@ -32,9 +33,7 @@ int RunCommand(const std::string& args, std::string* output) {
 class FitEvalCliTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    dir_ = ::testing::TempDir() + "/fit_eval_cli_" + std::to_string(::getpid());
-    std::string error;
-    ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
+    dir_ = temp_dir_.path();
     features::SyntheticCacheOptions o;
     o.class_names = {"car", "chair"};
     o.feature_dim = 32;
@@ -48,7 +47,7 @@ class FitEvalCliTest : public ::testing::Test {
     features::WriteFeatureCache(dir_ + "/test.h5",
                                 features::MakeSyntheticCache(o));
   }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
+  const test_util::ScopedTempDir temp_dir_{"fit_eval_cli"};
   std::string dir_;
 };
 

@@ -38,6 +38,7 @@
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
 namespace {
@@ -97,10 +98,8 @@ class PredictCliTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
     if (!fs::exists(POSEREG_BIN)) return;
-    root_ = new std::string(::testing::TempDir() + "/posereg_predict_cli_" +
-                            std::to_string(::getpid()));
-    fs::remove_all(*root_);
-    fs::create_directories(*root_);
+    root_dir_ = new test_util::ScopedTempDir("posereg_predict_cli");
+    root_ = &root_dir_->path();
     std::string out;
     ASSERT_EQ(
         RunCommand("render --out=" + Dir("ds") +
@@ -139,8 +138,8 @@ class PredictCliTest : public ::testing::Test {
         << out;
   }
   static void TearDownTestSuite() {
-    if (root_) fs::remove_all(*root_);
-    delete root_;
+    delete root_dir_;  // removes the directory
+    root_dir_ = nullptr;
     root_ = nullptr;
   }
   void SetUp() override {
@@ -207,9 +206,11 @@ class PredictCliTest : public ::testing::Test {
     return rows;
   }
 
-  static std::string* root_;
+  static test_util::ScopedTempDir* root_dir_;
+  static const std::string* root_;  // root_dir_'s path
 };
-std::string* PredictCliTest::root_ = nullptr;
+test_util::ScopedTempDir* PredictCliTest::root_dir_ = nullptr;
+const std::string* PredictCliTest::root_ = nullptr;
 
 TEST_F(PredictCliTest, PrintedRotationEqualsHeadOnCachedFeature) {
   train::HeadSet heads = train::LoadHeads(Dir("heads.h5"));

@@ -9,6 +9,7 @@
 
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 #include "tests/train/pretrain_test_architecture.h"
 
 namespace posereg::train {
@@ -21,10 +22,11 @@ int RunCommand(const std::string& args, std::string* output) {
 class PretrainCliTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    test_util::MakePretrainTestDir("pretrain_cli", &dir_, &arch_);
+    dir_ = temp_dir_.path();
+    test_util::WriteTinyPretrainArchitecture(dir_, &arch_);
   }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
 
+  const test_util::ScopedTempDir temp_dir_{"pretrain_cli"};
   std::string dir_;
   std::string arch_;
 };

@@ -14,6 +14,7 @@
 #include <utility>
 
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace {
 
@@ -34,14 +35,9 @@ class RenderCli : public ::testing::Test {
  protected:
   void SetUp() override {
     if (!fs::exists(POSEREG_BIN)) GTEST_SKIP() << "no binary " << POSEREG_BIN;
-    dir_ = (fs::temp_directory_path() /
-            ("posereg_cli_" + std::to_string(::getpid())))
-               .string();
-    fs::remove_all(dir_);
+    dir_ = temp_dir_.path();
   }
-  void TearDown() override {
-    if (!dir_.empty()) fs::remove_all(dir_);
-  }
+  const posereg::test_util::ScopedTempDir temp_dir_{"posereg_cli"};
   std::string dir_;
 };
 
@@ -140,11 +136,10 @@ TEST_F(RenderCli, HelpStatesTheIdsOfTheFilesItWrites) {
 
 TEST_F(RenderCli, FreshContactSheetWithoutDataset) {
   const Result r = RunRender("--contact_sheet=" + dir_ +
-                             "_sheet.png --classes=bus "
+                             "/sheet.png --classes=bus "
                              "--sheet_per_class=2 --size=64 --quiet");
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  EXPECT_TRUE(fs::exists(dir_ + "_sheet.png"));
-  fs::remove(dir_ + "_sheet.png");
+  EXPECT_TRUE(fs::exists(dir_ + "/sheet.png"));
 }
 
 TEST_F(RenderCli, BadInputIsOneClearLine) {

@@ -14,6 +14,7 @@
 #include "src/so3/rotation.h"
 #include "tests/data/mat_test_util.h"
 #include "tests/data/stats_test_dataset.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::data {
 namespace {
@@ -31,14 +32,12 @@ struct RunResult {
 };
 
 RunResult RunPosereg(const std::string& args) {
-  const std::string dir = FreshDir("cli_out");
+  const test_util::ScopedTempDir dir("cli_out");
   const std::string command = std::string(POSEREG_BIN) + " " + args + " >" +
-                              dir + "/out 2>" + dir + "/err";
+                              dir.File("out") + " 2>" + dir.File("err");
   const int status = std::system(command.c_str());
-  RunResult result{WIFEXITED(status) ? WEXITSTATUS(status) : -1,
-                   ReadBytes(dir + "/out"), ReadBytes(dir + "/err")};
-  std::filesystem::remove_all(dir);
-  return result;
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1,
+          ReadBytes(dir.File("out")), ReadBytes(dir.File("err"))};
 }
 
 TEST(StatsCommandTest, HelpListsTheFlags) {
@@ -68,7 +67,9 @@ TEST(StatsCommandTest, BadDatasetDirIsOneLineError) {
 }
 
 TEST(StatsCommandTest, PrintsTablesAndWritesJson) {
-  const std::string root = MakeStatsDataset();
+  const test_util::ScopedTempDir dir("stats");
+  const std::string& root = dir.path();
+  WriteStatsDataset(root);
   const std::string json_path = root + "/stats.json";
   const RunResult r =
       RunPosereg("stats --dataset=" + root +
@@ -84,11 +85,12 @@ TEST(StatsCommandTest, PrintsTablesAndWritesJson) {
       RunPosereg("stats --dataset=" + root + " --train_split=rendered_train");
   EXPECT_NE(unknown.exit_code, 0);
   EXPECT_THAT(unknown.err, HasSubstr("unknown split 'rendered_train'"));
-  std::filesystem::remove_all(root);
 }
 
 TEST(StatsCommandTest, EmptyTrainingSplitIsSaidNotPrintedAsInf) {
-  const std::string root = MakeStatsDataset();
+  const test_util::ScopedTempDir dir("stats");
+  const std::string& root = dir.path();
+  WriteStatsDataset(root);
   WriteText(root + "/Image_sets/pascal_occluded.txt", "v5\n");  // occluded
   const RunResult r =
       RunPosereg("stats --dataset=" + root + " --train_split=pascal_occluded");
@@ -97,7 +99,6 @@ TEST(StatsCommandTest, EmptyTrainingSplitIsSaidNotPrintedAsInf) {
   EXPECT_THAT(r.out, HasSubstr("training split 'pascal_occluded' has no "
                                "objects after the training rules"));
   EXPECT_THAT(r.out, Not(HasSubstr("| inf |")));
-  std::filesystem::remove_all(root);
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 #include "src/features/synthetic_cache.h"
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
 namespace {
@@ -27,12 +28,7 @@ int RunCommand(const std::string& args, std::string* output) {
 
 class SynthCacheCliTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ =
-        ::testing::TempDir() + "/synth_cache_cli_" + std::to_string(::getpid());
-    std::string error;
-    ASSERT_TRUE(util::MakeDirectories(dir_, &error)) << error;
-  }
+  void SetUp() override { dir_ = temp_dir_.path(); }
   // Options that differ from every default, so a flag that does not reach
   // its field changes the cache.
   static features::SyntheticCacheOptions NonDefaultOptions() {
@@ -55,7 +51,7 @@ class SynthCacheCliTest : public ::testing::Test {
            "--mirror_pairs "
            "--embedding_seed=11 --sample_seed=12";
   }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
+  const test_util::ScopedTempDir temp_dir_{"synth_cache_cli"};
   std::string dir_;
 };
 

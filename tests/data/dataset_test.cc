@@ -12,6 +12,7 @@
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
 #include "tests/data/mat_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::data {
 namespace {
@@ -65,8 +66,7 @@ void WriteRecord(const std::string& root, const std::string& cls,
 class DatasetTest : public ::testing::Test {
  protected:
   void SetUp() override {
-    root_ = FreshDir(
-        ::testing::UnitTest::GetInstance()->current_test_info()->name());
+    root_ = temp_dir_.path();
     Object person = MakeObject("person", 0);
     person.viewpoint.reset();
     Object difficult = MakeObject("car", 20);
@@ -99,7 +99,6 @@ class DatasetTest : public ::testing::Test {
     WriteText(root_ + "/Image_sets/car_imagenet_train.txt", "n01_1\n");
     WriteText(root_ + "/Image_sets/car_imagenet_val.txt", "n01_2\n");
   }
-  void TearDown() override { std::filesystem::remove_all(root_); }
 
   Dataset Load(const DatasetOptions& options = {}) {
     Dataset dataset;
@@ -125,6 +124,7 @@ class DatasetTest : public ::testing::Test {
     return ids;
   }
 
+  const test_util::ScopedTempDir temp_dir_{"posereg_data_test"};
   std::string root_;
 };
 
@@ -310,17 +310,18 @@ TEST(DatasetErrorsTest, MissingAndEmptyDirectories) {
   std::string error;
   EXPECT_FALSE(LoadDataset("/nonexistent/posereg", {}, &dataset, &error));
   EXPECT_EQ(error, "dataset directory '/nonexistent/posereg' does not exist");
-  const std::string empty = FreshDir("empty_dataset");
+  const test_util::ScopedTempDir dir("empty_dataset");
+  const std::string& empty = dir.path();
   EXPECT_FALSE(LoadDataset(empty, {}, &dataset, &error));
   EXPECT_THAT(error, HasSubstr("neither an Annotations/ directory nor"));
   std::filesystem::create_directories(empty + "/Annotations/notaclass");
   EXPECT_FALSE(LoadDataset(empty, {}, &dataset, &error));
   EXPECT_THAT(error, HasSubstr("has no <class>_<source> directories"));
-  std::filesystem::remove_all(empty);
 }
 
 TEST(DatasetCombinedTest, CombinedRecordsWithEasyPoses) {
-  const std::string root = FreshDir("combined");
+  const test_util::ScopedTempDir dir("combined");
+  const std::string& root = dir.path();
   Fields person = StandardObject("person");
   RemoveField(&person, "viewpoint");
   Fields car = StandardObject("car");
@@ -364,7 +365,6 @@ TEST(DatasetCombinedTest, CombinedRecordsWithEasyPoses) {
             "theta_deg\ncar,2008_000009,1,350,358,2\n");
   EXPECT_FALSE(LoadDataset(root, {}, &dataset, &error));
   EXPECT_THAT(error, HasSubstr("no record with that image id"));
-  std::filesystem::remove_all(root);
 }
 
 }  // namespace

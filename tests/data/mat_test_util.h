@@ -224,17 +224,6 @@ inline matvar_t* RecordStruct(const std::string& filename,
        {"objects", objects.empty() ? Empty() : StructArray(nullptr, objects)}});
 }
 
-// A fresh empty directory under the test temp dir.
-inline std::string FreshDir(const std::string& name) {
-  const char* tmp = std::getenv("TEST_TMPDIR");
-  std::filesystem::path dir =
-      std::filesystem::path(tmp ? tmp : "/tmp") /
-      ("posereg_data_test_" + std::to_string(::getpid()) + "_" + name);
-  std::filesystem::remove_all(dir);
-  std::filesystem::create_directories(dir);
-  return dir.string();
-}
-
 inline void WriteText(const std::string& path, const std::string& text) {
   std::filesystem::create_directories(
       std::filesystem::path(path).parent_path());

@@ -13,6 +13,7 @@
 #include "src/data/dataset.h"
 #include "src/data/pascal3d_writer.h"
 #include "tests/data/mat_test_util.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::data {
 namespace {
@@ -22,11 +23,7 @@ using namespace ::posereg::data::testing;  // NOLINT
 
 class ReaderTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = FreshDir(
-        ::testing::UnitTest::GetInstance()->current_test_info()->name());
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
+  void SetUp() override { dir_ = temp_dir_.path(); }
 
   std::string Path(const std::string& name) const { return dir_ + "/" + name; }
 
@@ -40,6 +37,7 @@ class ReaderTest : public ::testing::Test {
     return ReadRecordFile(path, record, error, notes);
   }
 
+  const test_util::ScopedTempDir temp_dir_{"posereg_data_test"};
   std::string dir_;
 };
 

@@ -33,8 +33,7 @@ inline Object CarAt(const std::string& cls, double azimuth,
 // car: train azimuths {0, 90}, test {10, 50, 200, 91} (elevation 0, theta
 //      0, so distances are azimuth differences): nearest 10, 40, 110, 1 deg.
 // bus: train elevation 0, test elevation 20: nearest 20 deg.
-inline std::string MakeStatsDataset() {
-  const std::string root = FreshDir("stats");
+inline void WriteStatsDataset(const std::string& root) {
   Pascal3dLayout layout{root};
   std::string error;
   auto write = [&](const std::string& cls, const std::string& id,
@@ -62,7 +61,6 @@ inline std::string MakeStatsDataset() {
   write("bus", "v6", CarAt("bus", 30, 20));
   WriteText(root + "/Image_sets/pascal_train.txt", "t1\nt2\nt3\n");
   WriteText(root + "/Image_sets/pascal_val.txt", "v1\nv2\nv3\nv4\nv5\nv6\n");
-  return root;
 }
 
 }  // namespace posereg::data::testing

@@ -16,6 +16,7 @@
 #include "src/so3/pascal3d_camera.h"
 #include "tests/data/mat_test_util.h"
 #include "tests/data/stats_test_dataset.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::data {
 namespace {
@@ -90,7 +91,9 @@ TEST(PoseCoverageTest, AgreesWithBruteForceGeodesicDistance) {
 }
 
 TEST(DatasetStatsTest, ReproducesHandComputedCosts) {
-  const std::string root = MakeStatsDataset();
+  const test_util::ScopedTempDir dir("stats");
+  const std::string& root = dir.path();
+  WriteStatsDataset(root);
   Dataset dataset;
   std::string error;
   ASSERT_TRUE(LoadDataset(root, {}, &dataset, &error)) << error;
@@ -144,14 +147,15 @@ TEST(DatasetStatsTest, ReproducesHandComputedCosts) {
   ASSERT_TRUE(ComputeDatasetStats(dataset, options, &report, &error)) << error;
   EXPECT_EQ(report.train_splits, (std::vector<std::string>{"pascal_train"}));
   EXPECT_NEAR(report.coverage[0][car].cost1, c.cost1, 1e-12);
-  std::filesystem::remove_all(root);
 }
 
 // A training split with no object left after the training rules (v5 is the
 // occluded car): every category with test poses has no nearest training
 // pose, which the table says instead of printing a distance of inf.
 TEST(DatasetStatsTest, EmptyTrainingSplitSaysItHasNoPose) {
-  const std::string root = MakeStatsDataset();
+  const test_util::ScopedTempDir dir("stats");
+  const std::string& root = dir.path();
+  WriteStatsDataset(root);
   WriteText(root + "/Image_sets/pascal_occluded.txt", "v5\n");
   Dataset dataset;
   std::string error;
@@ -185,7 +189,6 @@ TEST(DatasetStatsTest, EmptyTrainingSplitSaysItHasNoPose) {
   const std::string covered = FormatStatsMarkdown(report);
   EXPECT_THAT(covered, Not(HasSubstr("| no training pose |")));
   EXPECT_THAT(covered, Not(HasSubstr("Cost1 \"no training pose\"")));
-  std::filesystem::remove_all(root);
 }
 
 }  // namespace

@@ -11,6 +11,7 @@
 
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::eval {
 namespace {
@@ -19,12 +20,7 @@ using testing::HasSubstr;
 
 class PoseCsvTest : public testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           ("posereg_pose_csv_test_" + std::to_string(::getpid()));
-    std::filesystem::create_directories(dir_);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
+  void SetUp() override { dir_ = temp_dir_.path(); }
 
   std::string Write(const std::string& name, const std::string& contents) {
     const std::string path = (dir_ / name).string();
@@ -43,6 +39,7 @@ class PoseCsvTest : public testing::Test {
     return error;
   }
 
+  const test_util::ScopedTempDir temp_dir_{"posereg_pose_csv_test"};
   std::filesystem::path dir_;
 };
 

@@ -18,6 +18,7 @@
 #include "src/data/pascal3d_types.h"
 #include "src/eval/metrics.h"
 #include "src/eval/pose_csv.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 #include "tests/fixtures/shared_pascal3d.h"
 
 namespace posereg::eval {
@@ -53,11 +54,9 @@ TEST(RealTestSetTest, AzimuthShiftOfThirtyDegrees) {
   }
   ASSERT_EQ(rows.size(), 2108u);
 
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("posereg_real_eval_" + std::to_string(::getpid()));
-  std::filesystem::create_directories(dir);
+  const test_util::ScopedTempDir dir("posereg_real_eval");
   auto write = [&](const std::string& name, double shift) {
-    const std::string file = (dir / name).string();
+    const std::string file = dir.File(name);
     std::ofstream out(file);
     out << "sample_id,class,azimuth,elevation,theta\n";
     out.precision(17);
@@ -75,7 +74,6 @@ TEST(RealTestSetTest, AzimuthShiftOfThirtyDegrees) {
       << error;
   ASSERT_TRUE(ReadPredictionsCsv(write("p30001.csv", 30.001), &beyond, &error))
       << error;
-  std::filesystem::remove_all(dir);
 
   ASSERT_FALSE(CheckPredictionsMatch(shifted, gt).has_value());
   const EvalReport report = EvaluatePredictions(shifted, gt);

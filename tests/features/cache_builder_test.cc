@@ -32,6 +32,7 @@
 #include "src/render/synthesizer.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::features {
 namespace {
@@ -82,11 +83,9 @@ void SaveRandomModel(const std::string& arch, const std::string& path,
 class CacheBuilderTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    root_ = new std::string(::testing::TempDir() + "/posereg_cache_builder_" +
-                            std::to_string(::getpid()));
-    fs::remove_all(*root_);
+    root_dir_ = new test_util::ScopedTempDir("posereg_cache_builder");
+    root_ = &root_dir_->path();
     std::string error;
-    ASSERT_TRUE(util::MakeDirectories(*root_, &error)) << error;
     render::RenderDatasetStats stats;
     ASSERT_TRUE(render::RenderDataset(RenderOptions(Dataset()), &stats, &error))
         << error;
@@ -95,8 +94,9 @@ class CacheBuilderTest : public ::testing::Test {
         7);
   }
   static void TearDownTestSuite() {
-    fs::remove_all(*root_);
-    delete root_;
+    delete root_dir_;  // removes the directory
+    root_dir_ = nullptr;
+    root_ = nullptr;
   }
   void SetUp() override {
     dir_ = *root_ + "/" +
@@ -142,10 +142,12 @@ class CacheBuilderTest : public ::testing::Test {
     return objects;
   }
 
-  static std::string* root_;
+  static test_util::ScopedTempDir* root_dir_;
+  static const std::string* root_;  // root_dir_'s path
   std::string dir_;
 };
-std::string* CacheBuilderTest::root_ = nullptr;
+test_util::ScopedTempDir* CacheBuilderTest::root_dir_ = nullptr;
+const std::string* CacheBuilderTest::root_ = nullptr;
 
 // The raw bytes of a dataset as stored (its own type), for bit-identity.
 std::vector<unsigned char> RawBytes(const std::string& path,

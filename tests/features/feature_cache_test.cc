@@ -1,24 +1,18 @@
 #include "src/features/feature_cache.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <algorithm>
-#include <cstdio>
 #include <stdexcept>
 
 #include "src/features/synthetic_cache.h"
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::features {
 namespace {
-
-std::string TempPath(const std::string& name) {
-  return ::testing::TempDir() + "/" + name + "." + std::to_string(::getpid()) +
-         ".h5";
-}
 
 FeatureCache SmallCache() {
   SyntheticCacheOptions o;
@@ -30,7 +24,8 @@ FeatureCache SmallCache() {
 
 TEST(FeatureCacheTest, WriteReadRoundTrip) {
   const FeatureCache cache = SmallCache();
-  const std::string path = TempPath("cache");
+  const test_util::ScopedTempDir dir("feature_cache");
+  const std::string path = dir.File("cache.h5");
   WriteFeatureCache(path, cache);
   EXPECT_FALSE(util::FileExists(FeatureCacheWriter::PartialPath(path)));
   const FeatureCache back = ReadFeatureCache(path);
@@ -45,7 +40,6 @@ TEST(FeatureCacheTest, WriteReadRoundTrip) {
     EXPECT_EQ(back.viewpoints[i], cache.viewpoints[i]);
   }
   EXPECT_EQ(back.IndicesOfClass(1).size(), 7u);
-  std::remove(path.c_str());
 }
 
 // Two caches with overlapping class lists: every sample of the result is the
@@ -111,7 +105,8 @@ TEST(FeatureCacheTest, SyntheticViewpointsMatchRotations) {
 
 TEST(FeatureCacheTest, ResumeKeepsCommittedRowsAndGivesTheSameFile) {
   const FeatureCache cache = SmallCache();
-  const std::string path = TempPath("resume");
+  const test_util::ScopedTempDir dir("feature_cache");
+  const std::string path = dir.File("resume.h5");
   std::vector<CacheSample> samples(cache.num_samples);
   for (int64_t i = 0; i < cache.num_samples; ++i) {
     samples[i] = {cache.rotations[i], cache.viewpoints[i], cache.class_ids[i],
@@ -139,12 +134,12 @@ TEST(FeatureCacheTest, ResumeKeepsCommittedRowsAndGivesTheSameFile) {
   const FeatureCache back = ReadFeatureCache(path);
   EXPECT_EQ(back.features, cache.features);
   EXPECT_EQ(back.sample_ids, cache.sample_ids);
-  std::remove(path.c_str());
 }
 
 TEST(FeatureCacheTest, InvalidCachesAreRejectedWithTheField) {
   FeatureCache cache = SmallCache();
-  const std::string path = TempPath("invalid");
+  const test_util::ScopedTempDir dir("feature_cache");
+  const std::string path = dir.File("invalid.h5");
   cache.class_ids[3] = 5;  // only 3 classes
   WriteFeatureCache(path, cache);
   try {
@@ -163,7 +158,6 @@ TEST(FeatureCacheTest, InvalidCachesAreRejectedWithTheField) {
     f.WriteStrings("/x", {"y"});
   }
   EXPECT_THROW(ReadFeatureCache(path), std::runtime_error);
-  std::remove(path.c_str());
 }
 
 }  // namespace

@@ -19,6 +19,7 @@
 #include "network/architecture.h"
 #include "network/network.h"
 #include "src/util/hdf5_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::network {
 namespace {
@@ -28,14 +29,7 @@ using util::HdfFile;
 
 class ModelFileTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           ("posereg_model_file_test_" + std::to_string(getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    std::filesystem::remove_all(dir_);
-    std::filesystem::create_directories(dir_);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
+  void SetUp() override { dir_ = temp_dir_.path(); }
   std::string Path(const std::string& name) const {
     return (dir_ / name).string();
   }
@@ -46,6 +40,7 @@ class ModelFileTest : public ::testing::Test {
       names.push_back(e.path().filename().string());
     return names;
   }
+  const test_util::ScopedTempDir temp_dir_{"posereg_model_file_test"};
   std::filesystem::path dir_;
 };
 

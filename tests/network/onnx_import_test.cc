@@ -21,6 +21,7 @@
 #include "network/model_file.h"
 #include "network/network.h"
 #include "src/util/hdf5_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::network {
 namespace {
@@ -309,8 +310,8 @@ TEST(OnnxImportTest, UnreadableModelFiles) {
   std::string error;
   EXPECT_FALSE(ImportOnnx("/nonexistent/model.onnx", net.get(), &error));
   EXPECT_EQ(error, "/nonexistent/model.onnx: no such file");
-  const std::string garbage =
-      std::string(POSEREG_BINARY_DIR) + "/onnx_import_test_garbage.onnx";
+  const test_util::ScopedTempDir dir("onnx_import_test");
+  const std::string garbage = dir.File("garbage.onnx");
   {
     std::ofstream out(garbage);
     out << "not a protobuf at all \x01\x02\x03";
@@ -320,7 +321,6 @@ TEST(OnnxImportTest, UnreadableModelFiles) {
   EXPECT_FALSE(ImportCaffe(FixturePath("vggm_tiny.prototxt"), garbage,
                            net.get(), &error));
   EXPECT_THAT(error, HasSubstr("OpenCV cannot read the Caffe model"));
-  std::remove(garbage.c_str());
 }
 
 TEST(OnnxImportTest, ExportedOpenCvNetworkComputesTheSameForward) {

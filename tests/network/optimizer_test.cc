@@ -19,6 +19,7 @@
 #include "network/model_file.h"
 #include "network/network.h"
 #include "src/util/hdf5_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::network {
 namespace {
@@ -273,14 +274,7 @@ bool BitIdentical(const std::vector<float>& a, const std::vector<float>& b) {
 
 class OptimizerCheckpointTest : public ::testing::Test {
  protected:
-  void SetUp() override {
-    dir_ = std::filesystem::temp_directory_path() /
-           ("posereg_optimizer_test_" + std::to_string(getpid()) + "_" +
-            ::testing::UnitTest::GetInstance()->current_test_info()->name());
-    std::filesystem::remove_all(dir_);
-    std::filesystem::create_directories(dir_);
-  }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
+  void SetUp() override { dir_ = temp_dir_.path(); }
   std::string Path(const std::string& name) const {
     return (dir_ / name).string();
   }
@@ -363,6 +357,7 @@ class OptimizerCheckpointTest : public ::testing::Test {
     EXPECT_FALSE(BitIdentical(Values(control), expected));
   }
 
+  const test_util::ScopedTempDir temp_dir_{"posereg_optimizer_test"};
   std::filesystem::path dir_;
 };
 

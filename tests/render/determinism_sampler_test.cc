@@ -13,6 +13,7 @@
 #include "src/render/dataset_generator.h"
 #include "src/render/viewpoint_sampler.h"
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 #include "tests/fixtures/shared_pascal3d.h"
 
 namespace posereg::render {
@@ -53,10 +54,8 @@ RenderDatasetOptions Small(const std::string& out, int threads, uint64_t seed) {
 }
 
 TEST(RenderDeterminism, SameBytesForAnyThreadCount) {
-  const std::string base = (fs::temp_directory_path() /
-                            ("posereg_det_" + std::to_string(::getpid())))
-                               .string();
-  fs::remove_all(base);
+  const test_util::ScopedTempDir temp_dir("posereg_det");
+  const std::string& base = temp_dir.path();
   RenderDatasetStats stats;
   std::string error;
   ASSERT_TRUE(RenderDataset(Small(base + "/a", 1, 5), &stats, &error)) << error;
@@ -81,7 +80,6 @@ TEST(RenderDeterminism, SameBytesForAnyThreadCount) {
     }
   }
   EXPECT_EQ(differing, 12);
-  fs::remove_all(base);
 }
 
 TEST(ViewpointSampler, RealPriorsArePascalLike) {
@@ -234,10 +232,8 @@ TEST(ViewpointSampler, CanonicalAzimuthRuleMatchesTheRealAnnotations) {
 }
 
 TEST(ViewpointSampler, BadPoseListNamesFileLineAndField) {
-  const std::string path =
-      (fs::temp_directory_path() /
-       ("posereg_bad_poses_" + std::to_string(::getpid()) + ".csv"))
-          .string();
+  const test_util::ScopedTempDir temp_dir("posereg_bad_poses");
+  const std::string path = temp_dir.File("poses.csv");
   {
     std::ofstream out(path);
     out << "class,azimuth_deg,elevation_deg,theta_deg\ncar,10,5,0\ncar,abc,5,"
@@ -254,7 +250,6 @@ TEST(ViewpointSampler, BadPoseListNamesFileLineAndField) {
   }
   EXPECT_FALSE(ReadPoseList(path, &entries, &error));
   EXPECT_NE(error.find("spaceship"), std::string::npos) << error;
-  fs::remove(path);
 }
 
 }  // namespace

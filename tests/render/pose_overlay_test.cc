@@ -18,6 +18,7 @@
 #include "src/render/dataset_generator.h"
 #include "src/render/dataset_readback.h"
 #include "src/so3/pascal3d_camera.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::render {
 namespace {
@@ -48,9 +49,8 @@ double IoU(const cv::Mat& a, const cv::Mat& b) {
 }
 
 TEST(PoseOverlayTest, OrthographicFitToTheBoxMatchesTheRenderedSilhouette) {
-  const std::string dir = ::testing::TempDir() + "/posereg_pose_overlay_" +
-                          std::to_string(::getpid());
-  fs::remove_all(dir);
+  const test_util::ScopedTempDir temp_dir("posereg_pose_overlay");
+  const std::string& dir = temp_dir.path();
   RenderDatasetOptions o;
   o.out_dir = dir;
   o.classes = {0, 5, 6, 11};  // aeroplane, car, chair, tvmonitor
@@ -139,7 +139,6 @@ TEST(PoseOverlayTest, OrthographicFitToTheBoxMatchesTheRenderedSilhouette) {
   EXPECT_GT(worst_true, 0.75);
   EXPECT_GT(sum_true / count, sum_wrong / count + 0.1);
   EXPECT_GT(sum_true / count, sum_unflipped / count + 0.1);
-  fs::remove_all(dir);
 }
 
 TEST(PoseOverlayTest, DrawnImageIsEnlargedAndShowsTheAxesAndText) {

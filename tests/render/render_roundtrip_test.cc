@@ -16,19 +16,12 @@
 #include "src/render/procedural_cad.h"
 #include "src/render/rasterizer.h"
 #include "src/render/synthesizer.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::render {
 namespace {
 
 namespace fs = std::filesystem;
-
-std::string TempDir(const std::string& name) {
-  const fs::path dir =
-      fs::temp_directory_path() /
-      ("posereg_render_" + name + "_" + std::to_string(::getpid()));
-  fs::remove_all(dir);
-  return dir.string();
-}
 
 RenderDatasetOptions TinyOptions(const std::string& out) {
   RenderDatasetOptions o;
@@ -57,7 +50,8 @@ double IoU(const cv::Mat& a, const cv::Mat& b) {
 }
 
 TEST(RenderRoundTrip, AnnotationsMatchRenderAndPixels) {
-  const std::string out = TempDir("roundtrip");
+  const test_util::ScopedTempDir temp_dir("posereg_render_roundtrip");
+  const std::string out = temp_dir.File("dataset");
   const RenderDatasetOptions o = TinyOptions(out);
   RenderDatasetStats stats;
   std::string error;
@@ -187,7 +181,6 @@ TEST(RenderRoundTrip, AnnotationsMatchRenderAndPixels) {
   // With probability 0.4 each, both flags occur in 36 samples.
   EXPECT_GT(truncated, 0);
   EXPECT_GT(occluded, 0);
-  fs::remove_all(out);
 }
 
 TEST(RenderRoundTrip, TruncationFlagFollowsProjectedCad) {
@@ -220,7 +213,8 @@ TEST(RenderRoundTrip, TruncationFlagFollowsProjectedCad) {
 }
 
 TEST(RenderRoundTrip, ResumeKeepsExistingAndRejectsOtherCad) {
-  const std::string out = TempDir("resume");
+  const test_util::ScopedTempDir temp_dir("posereg_render_resume");
+  const std::string out = temp_dir.File("dataset");
   RenderDatasetOptions o = TinyOptions(out);
   o.classes = {3};
   RenderDatasetStats stats;
@@ -238,7 +232,6 @@ TEST(RenderRoundTrip, ResumeKeepsExistingAndRejectsOtherCad) {
   o.cad_seed = 99;
   EXPECT_FALSE(RenderDataset(o, &stats, &error));
   EXPECT_NE(error.find("cad_seed"), std::string::npos) << error;
-  fs::remove_all(out);
 }
 
 }  // namespace

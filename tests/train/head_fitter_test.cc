@@ -13,6 +13,7 @@
 
 #include "src/features/synthetic_cache.h"
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::train {
 namespace {
@@ -119,28 +120,6 @@ void ExpectSameHead(network::Network& a, network::Network& b,
   }
 }
 
-// Every directory FreshDir hands out is removed when the test program ends.
-class FreshDirs : public ::testing::Environment {
- public:
-  static std::vector<std::string>& dirs() {
-    static std::vector<std::string> all;
-    return all;
-  }
-  void TearDown() override {
-    for (const std::string& dir : dirs()) std::filesystem::remove_all(dir);
-  }
-};
-const auto* const kFreshDirs =
-    ::testing::AddGlobalTestEnvironment(new FreshDirs);
-
-std::string FreshDir(const std::string& name) {
-  const std::string dir =
-      std::string(POSEREG_BINARY_DIR) + "/test_tmp/head_fitter_" + name;
-  std::filesystem::remove_all(dir);
-  FreshDirs::dirs().push_back(dir);
-  return dir;
-}
-
 class ResumeTest : public ::testing::TestWithParam<SolverCase> {};
 
 // The test: resuming from a checkpoint gives the same final heads as
@@ -162,13 +141,15 @@ TEST_P(ResumeTest, ResumedFitEqualsUninterruptedFit) {
       std::string(SolverName(GetParam().solver)) +
       (GetParam().param == RotationParam::kAxisAngle ? "_aa" : "_q");
 
+  const test_util::ScopedTempDir dir("head_fitter_" + name,
+                                     test_util::BuildTestTmp());
   FitOptions straight = o;
-  straight.checkpoint_dir = FreshDir(name + "_straight");
+  straight.checkpoint_dir = dir.File("straight");
   HeadSet expected;
   FitAllHeads(straight, train, nullptr, &expected);
 
   FitOptions interrupted = o;
-  interrupted.checkpoint_dir = FreshDir(name + "_resumed");
+  interrupted.checkpoint_dir = dir.File("resumed");
   interrupted.interrupt_after_checkpoints = 3;
   HeadSet partial;
   EXPECT_THROW(FitAllHeads(interrupted, train, nullptr, &partial),
@@ -470,7 +451,9 @@ TEST(ResumeSettingsTest, ProgressFromOtherSettingsIsIgnored) {
   o.hidden = {16};
   o.stage1_epochs = 2;
   o.stage2_epochs = 2;
-  o.checkpoint_dir = FreshDir("other_settings");
+  const test_util::ScopedTempDir dir("head_fitter_other_settings",
+                                     test_util::BuildTestTmp());
+  o.checkpoint_dir = dir.File("ckpt");
   o.interrupt_after_checkpoints = 1;
   HeadSet ignored;
   EXPECT_THROW(FitAllHeads(o, train, nullptr, &ignored), FitInterrupted);
@@ -480,7 +463,7 @@ TEST(ResumeSettingsTest, ProgressFromOtherSettingsIsIgnored) {
   HeadSet resumed;
   FitAllHeads(other, train, nullptr, &resumed);
   FitOptions fresh = other;
-  fresh.checkpoint_dir = FreshDir("other_settings_fresh");
+  fresh.checkpoint_dir = dir.File("ckpt_fresh");
   HeadSet expected;
   FitAllHeads(fresh, train, nullptr, &expected);
   for (size_t c = 0; c < expected.heads.size(); ++c) {

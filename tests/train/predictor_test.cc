@@ -34,6 +34,7 @@
 #include "src/train/flip_tta.h"
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::train {
 namespace {
@@ -100,11 +101,9 @@ void SaveRandomHeads(const std::string& path,
 class PredictorTest : public ::testing::Test {
  protected:
   static void SetUpTestSuite() {
-    root_ = new std::string(::testing::TempDir() + "/posereg_predictor_" +
-                            std::to_string(::getpid()));
-    fs::remove_all(*root_);
+    root_dir_ = new test_util::ScopedTempDir("posereg_predictor");
+    root_ = &root_dir_->path();
     std::string error;
-    ASSERT_TRUE(util::MakeDirectories(*root_, &error)) << error;
     render::RenderDatasetOptions r;
     r.out_dir = Dataset();
     r.classes = {kCar, kChair};
@@ -135,8 +134,9 @@ class PredictorTest : public ::testing::Test {
                     cost_functions::RotationParam::kQuaternion, 1024);
   }
   static void TearDownTestSuite() {
-    fs::remove_all(*root_);
-    delete root_;
+    delete root_dir_;  // removes the directory
+    root_dir_ = nullptr;
+    root_ = nullptr;
   }
 
   template <typename Edit>
@@ -261,9 +261,11 @@ class PredictorTest : public ::testing::Test {
     EXPECT_GT(spread, 1.0);
   }
 
-  static std::string* root_;
+  static test_util::ScopedTempDir* root_dir_;
+  static const std::string* root_;  // root_dir_'s path
 };
-std::string* PredictorTest::root_ = nullptr;
+test_util::ScopedTempDir* PredictorTest::root_dir_ = nullptr;
+const std::string* PredictorTest::root_ = nullptr;
 
 TEST_F(PredictorTest, PredictionEqualsHeadOnCachedFeatureOfTheSameObject) {
   augment::CropOptions crop;

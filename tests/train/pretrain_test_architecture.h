@@ -37,16 +37,12 @@ inline constexpr char kTinyPretrainArchitecture[] = R"({
   ]
 })";
 
-// A fresh directory for the running test (<TempDir>/<prefix>_<test>_<pid>)
-// holding kTinyPretrainArchitecture as tiny.json; the caller removes *dir.
-inline void MakePretrainTestDir(const std::string& prefix, std::string* dir,
-                                std::string* architecture) {
-  const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-  *dir = ::testing::TempDir() + "/" + prefix + "_" + info->name() + "_" +
-         std::to_string(::getpid());
+// kTinyPretrainArchitecture written to <dir>/tiny.json, its path in
+// *architecture.
+inline void WriteTinyPretrainArchitecture(const std::string& dir,
+                                          std::string* architecture) {
   std::string error;
-  ASSERT_TRUE(util::MakeDirectories(*dir, &error)) << error;
-  *architecture = *dir + "/tiny.json";
+  *architecture = dir + "/tiny.json";
   ASSERT_TRUE(util::WriteFileAtomically(*architecture,
                                         kTinyPretrainArchitecture, &error))
       << error;

@@ -19,6 +19,7 @@
 #include "network/model_file.h"
 #include "src/util/atomic_file.h"
 #include "src/util/progress.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 #include "tests/train/pretrain_test_architecture.h"
 
 namespace posereg::train {
@@ -28,9 +29,9 @@ class PretrainerTest : public ::testing::Test {
  protected:
   void SetUp() override {
     util::Progress::SetEnabled(false);
-    test_util::MakePretrainTestDir("pretrainer", &dir_, &arch_);
+    dir_ = temp_dir_.path();
+    test_util::WriteTinyPretrainArchitecture(dir_, &arch_);
   }
-  void TearDown() override { std::filesystem::remove_all(dir_); }
 
   // Category target (12 classes), 32 x 32 crops of 48 x 48 renders.
   PretrainOptions Tiny(const std::string& name) const {
@@ -57,6 +58,7 @@ class PretrainerTest : public ::testing::Test {
     return o;
   }
 
+  const test_util::ScopedTempDir temp_dir_{"pretrainer"};
   std::string dir_;
   std::string arch_;
 };

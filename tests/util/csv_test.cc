@@ -1,14 +1,13 @@
 #include "src/util/csv.h"
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
-#include <cstdio>
 #include <stdexcept>
 #include <string>
 #include <vector>
 
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::util {
 namespace {
@@ -85,9 +84,8 @@ TEST(CsvTableTest, ARowThatDoesNotMatchTheHeaderThrows) {
 }
 
 TEST(CsvAppenderTest, WritesTheHeaderOnceAndContinuesAnExistingFile) {
-  const std::string path = ::testing::TempDir() + "/csv_appender_" +
-                           std::to_string(::getpid()) + ".csv";
-  std::remove(path.c_str());
+  const test_util::ScopedTempDir dir("csv_appender");
+  const std::string path = dir.File("log.csv");
   {
     CsvAppender log(path, {"class", "cost"});
     log.Write({"car", "0.5"});
@@ -102,7 +100,6 @@ TEST(CsvAppenderTest, WritesTheHeaderOnceAndContinuesAnExistingFile) {
   }
   ASSERT_TRUE(ReadFile(path, &text));
   EXPECT_EQ(text, "class,cost\ncar,0.5\n\"dining,table\",0.25\n");
-  std::remove(path.c_str());
 }
 
 TEST(CsvAppenderTest, AnEmptyPathLogsNothing) {

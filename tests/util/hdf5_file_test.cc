@@ -3,20 +3,16 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
-#include <cstdio>
 #include <fstream>
 #include <string>
 
+#include "tests/fixtures/scoped_temp_dir.h"
 namespace posereg::util {
 namespace {
 
-std::string TempPath(const std::string& name) {
-  return ::testing::TempDir() + "/" + name + "." + std::to_string(::getpid()) +
-         ".h5";
-}
-
 TEST(HdfFileTest, WholeDatasetsRoundTrip) {
-  const std::string path = TempPath("roundtrip");
+  const test_util::ScopedTempDir dir("hdf5_file");
+  const std::string path = dir.File("roundtrip.h5");
   {
     HdfFile f(path, HdfFile::Mode::kCreate);
     const std::vector<float> a = {1.5f, -2.f, 3.25f, 4.f, 5.f, 6.f};
@@ -45,7 +41,6 @@ TEST(HdfFileTest, WholeDatasetsRoundTrip) {
   EXPECT_EQ(f.GetDoubleAttribute("/group/a", "scale"), 0.5);
   EXPECT_TRUE(f.Exists("/group/a"));
   EXPECT_FALSE(f.Exists("/group/missing/x"));
-  std::remove(path.c_str());
 }
 
 // The same content written a few seconds apart gives the same bytes (no
@@ -64,20 +59,20 @@ TEST(HdfFileTest, SameContentWrittenLaterGivesTheSameBytes) {
     std::ifstream in(path, std::ios::binary);
     return std::string(std::istreambuf_iterator<char>(in), {});
   };
-  const std::string first = TempPath("untimed_a"),
-                    second = TempPath("untimed_b");
+  const test_util::ScopedTempDir dir("hdf5_file");
+  const std::string first = dir.File("untimed_a.h5"),
+                    second = dir.File("untimed_b.h5");
   write(first);
   ::sleep(2);  // HDF5 stores times in whole seconds
   write(second);
   const std::string a = bytes(first), b = bytes(second);
   EXPECT_FALSE(a.empty());
   EXPECT_TRUE(a == b) << "the two files differ";
-  std::remove(first.c_str());
-  std::remove(second.c_str());
 }
 
 TEST(HdfFileTest, ExtendableDatasetsAppendAndResize) {
-  const std::string path = TempPath("extend");
+  const test_util::ScopedTempDir dir("hdf5_file");
+  const std::string path = dir.File("extend.h5");
   {
     HdfFile f(path, HdfFile::Mode::kCreate);
     f.CreateExtendable("/features", HdfType::kFloat16, {4}, 2);
@@ -107,11 +102,11 @@ TEST(HdfFileTest, ExtendableDatasetsAppendAndResize) {
   f.ReadRowsFloat("/features", 4, 2, rows.data());
   EXPECT_EQ(rows[0], 0.25f * 16);
   EXPECT_THROW(f.ReadRowsFloat("/features", 8, 2, rows.data()), HdfError);
-  std::remove(path.c_str());
 }
 
 TEST(HdfFileTest, ErrorsNameTheFileAndObject) {
-  const std::string path = TempPath("errors");
+  const test_util::ScopedTempDir dir("hdf5_file");
+  const std::string path = dir.File("errors.h5");
   {
     HdfFile f(path, HdfFile::Mode::kCreate);
     f.WriteStrings("/s", {"x"});
@@ -128,11 +123,11 @@ TEST(HdfFileTest, ErrorsNameTheFileAndObject) {
                HdfError);  // strings are not numbers
   EXPECT_THROW(f.GetIntAttribute("/", "version"),
                HdfError);  // missing attribute
-  std::remove(path.c_str());
 }
 
 TEST(HdfFileTest, TruncatedAndForeignFilesAreRejected) {
-  const std::string path = TempPath("truncated");
+  const test_util::ScopedTempDir dir("hdf5_file");
+  const std::string path = dir.File("truncated.h5");
   {
     HdfFile f(path, HdfFile::Mode::kCreate);
     std::vector<float> big(100000, 1.f);
@@ -159,7 +154,6 @@ TEST(HdfFileTest, TruncatedAndForeignFilesAreRejected) {
   }
   EXPECT_FALSE(IsHdf5File(path));
   EXPECT_THROW(HdfFile(path, HdfFile::Mode::kRead), HdfError);
-  std::remove(path.c_str());
 }
 
 }  // namespace
