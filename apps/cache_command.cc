@@ -79,6 +79,8 @@ void CacheCommandOptions::AddFlags(FlagTable* flags) {
              "resumable <out>.partial; exit status 3");
   flags->Add("report_json", &report_json,
              "Also write the run's report as JSON here");
+  flags->SetsField("classes", "class_ids");
+  flags->SetsField("prefetch", "prefetch_batches");
 }
 
 bool CacheCommandOptions::ToBuildOptions(features::CacheBuildOptions* o,
@@ -129,8 +131,16 @@ bool CacheCommandOptions::ToBuildOptions(features::CacheBuildOptions* o,
   o->max_batches = max_batches;
   o->threads = Common().threads;
   o->show_progress = !Common().quiet;
-  *error = o->Check();
+  // The options alone, then against the model file (its layers and input
+  // size), so that a mismatch names the flag too.
+  util::OptionError problem = o->Check();
+  if (problem.ok()) problem = features::CheckModelMatches(*o);
+  *error = FlagsExplain(*this, problem);
   return error->empty();
+}
+
+std::string CacheCommandOptions::Check() const {
+  return ConversionError(*this, &CacheCommandOptions::ToBuildOptions);
 }
 
 namespace {

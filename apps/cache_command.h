@@ -42,6 +42,8 @@ struct CacheCommandOptions {
   // with *error, one line naming the flag.
   bool ToBuildOptions(features::CacheBuildOptions* build,
                       std::string* error) const;
+  // Empty when the options can run, else ToBuildOptions' error.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
   // "cache" and the flags that differ from the defaults.
   std::vector<std::string> ToArgs() const {

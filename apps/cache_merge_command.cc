@@ -19,8 +19,16 @@ struct CacheMergeCommandOptions {
   std::string shards;
 
   void AddFlags(FlagTable* flags);
+  // Empty when the options can run, else one line naming the flag; the
+  // shard files, also positional, are checked with them in RunCacheMerge.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
+
+std::string CacheMergeCommandOptions::Check() const {
+  if (out.empty()) return "--out is required";
+  return "";
+}
 
 void CacheMergeCommandOptions::AddFlags(FlagTable* flags) {
   AddSharedFlag(flags, "out", &out);
@@ -52,7 +60,8 @@ int RunCacheMerge(int argc, char** argv) {
       return 2;
     }
   }
-  if (cmd.out.empty()) return Fail("cache-merge: --out is required");
+  if (const std::string error = cmd.Check(); !error.empty())
+    return Fail("cache-merge: " + error);
   if (shards.empty())
     return Fail(
         "cache-merge: no shard files given (posereg cache-merge --out=ALL.h5 "

@@ -61,6 +61,20 @@ FlagTable ParseCommandOptions(const std::string& command_name, int argc,
   return flags;
 }
 
+// The error of converting `command` (an options struct) to its library's
+// options with `convert` (bool (Command::*)(Library*, std::string* error)
+// const), empty when it converts: the Check() of a command whose conversion
+// is where its options are checked.
+template <typename Command, typename Library>
+std::string ConversionError(const Command& command,
+                            bool (Command::*convert)(Library*, std::string*)
+                                const) {
+  Library unused;
+  std::string error;
+  (command.*convert)(&unused, &error);
+  return error;
+}
+
 // Prints "posereg: <message>" to stderr and returns the exit code 1; for
 // commands to report bad input in one line.
 int Fail(const std::string& message);

@@ -65,6 +65,9 @@ struct CompareCommandOptions {
                "Skip ceres_bfgs when the head has more parameters (dense BFGS "
                "keeps a p x p matrix)");
   }
+  // Empty when the options can run (CheckCompareFlags), else one line
+  // naming the flag.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -151,6 +154,19 @@ struct CompareSetup {
   int64_t max_bfgs_parameters = 0;
 };
 
+// The options of variant v's `posereg fit` run, in <out>/<variant>/.
+FitCommandOptions VariantFit(const Variant& v, const CompareSetup& setup) {
+  const std::string dir = setup.out + "/" + v.name;
+  FitCommandOptions fit = setup.fit;
+  fit.out = dir + "/heads.h5";
+  fit.fit.log_csv = dir + "/log.csv";
+  fit.fit.checkpoint_dir = dir + "/ckpt";
+  fit.fit.log_every = 1;
+  fit.fit.solver = v.solver;
+  fit.fit.line_search_direction = v.line_search;
+  return fit;
+}
+
 std::optional<std::string> CheckCompareFlags(const CompareCommandOptions& o,
                                              CompareSetup* setup) {
   if (o.fit.cache.empty())
@@ -193,7 +209,17 @@ std::optional<std::string> CheckCompareFlags(const CompareCommandOptions& o,
   }
   setup->out = o.out;
   setup->max_bfgs_parameters = o.max_bfgs_parameters;
+  // fit's own check of the settings every run shares (naming fit's flags),
+  // before any runs. It is made with the default variant: a solver's own
+  // requirement (ceres_lm needs --hidden) fails that variant's run only.
+  const std::string problem = VariantFit(Variant{"fit"}, *setup).Check();
+  if (!problem.empty()) return problem;
   return std::nullopt;
+}
+
+std::string CompareCommandOptions::Check() const {
+  CompareSetup unused;
+  return CheckCompareFlags(*this, &unused).value_or("");
 }
 
 // Parameter count of the head every variant fits (for the dense-BFGS
@@ -222,14 +248,7 @@ train::SolverSummary RunVariant(const Variant& v, const CompareSetup& setup,
   std::filesystem::remove_all(dir);
   std::string error;
   if (!util::MakeDirectories(dir, &error)) throw std::runtime_error(error);
-  FitCommandOptions fit = setup.fit;
-  fit.out = dir + "/heads.h5";
-  fit.fit.log_csv = dir + "/log.csv";
-  fit.fit.checkpoint_dir = dir + "/ckpt";
-  fit.fit.log_every = 1;
-  fit.fit.solver = v.solver;
-  fit.fit.line_search_direction = v.line_search;
-  const std::vector<std::string> args = fit.ToArgs();
+  const std::vector<std::string> args = VariantFit(v, setup).ToArgs();
   std::cout << "running `posereg fit`" << std::flush;
   const int status = RunSubcommand(args, dir + "/fit.log", &s.peak_memory_mb);
   if (status != 0) {
@@ -295,9 +314,10 @@ bool DrawCurves(const std::vector<train::SolverSummary>& summaries,
 int RunCompare(int argc, char** argv) {
   CompareCommandOptions options;
   ParseCommandOptions("compare", argc, argv, &options);
+  if (const std::string problem = options.Check(); !problem.empty())
+    return Fail("compare: " + problem);
   CompareSetup setup;
-  if (const auto problem = CheckCompareFlags(options, &setup))
-    return Fail("compare: " + *problem);
+  CheckCompareFlags(options, &setup);  // checked: fills setup
   try {
     const features::FeatureCache val =
         features::ReadFeatureCache(setup.fit.val_cache);

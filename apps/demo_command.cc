@@ -66,6 +66,8 @@ struct DemoCommandOptions {
                "../shared/data/pascal3d/voc12val_easy_poses.csv when present, "
                "else real-like sampled poses)");
   }
+  // Empty when the options can run, else one line naming the flag.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -105,17 +107,24 @@ struct Scale {
   int finetune_epochs;
 };
 
+std::string DemoCommandOptions::Check() const {
+  const std::string model_path = model.empty() ? DefaultModel() : model;
+  if (!util::FileExists(model_path)) {
+    return "--model: " + model_path +
+           " not found (the default network ships in data/models/; see "
+           "data/models/README.md, or give --model=)";
+  }
+  return "";
+}
+
 int RunDemo(int argc, char** argv) {
   DemoCommandOptions demo;
   ParseCommandOptions("demo", argc, argv, &demo);
+  if (const std::string error = demo.Check(); !error.empty())
+    return Fail("demo: " + error);
   const Clock::time_point start = Clock::now();
   const std::string out = demo.out.empty() ? "posereg_demo" : demo.out;
   const std::string model = demo.model.empty() ? DefaultModel() : demo.model;
-  if (!util::FileExists(model)) {
-    return Fail("demo: model " + model +
-                " not found (the default network ships in data/models/; see "
-                "data/models/README.md, or give --model=)");
-  }
   const Scale scale =
       demo.tiny ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 2}
                 : Scale{"all", 480, 80, 80, 60, "256,64", 50, 150, 3};
@@ -313,8 +322,8 @@ int RunDemo(int argc, char** argv) {
       std::cout << "\nValidation (imagenet_val: real-like poses of other "
                    "objects; the fine-tuning's validation is in its step "
                    "above):\n"
-                << eval::ResultsMarkdown(val_reports)
-                << "\nTest (" << truth.size() << " objects, used once):\n";
+                << eval::ResultsMarkdown(val_reports) << "\nTest ("
+                << truth.size() << " objects, used once):\n";
     }
     const train::HeadSet finetuned =
         train::LoadHeads(out + "/finetuned/heads.h5");

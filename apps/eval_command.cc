@@ -46,6 +46,9 @@ struct EvalCommandOptions {
   std::string tta = "none";
 
   void AddFlags(FlagTable* flags);
+  // Empty when the options can run, else one line naming the flag: the
+  // --heads mode's checks, or EvalOptions::Check of the --predictions mode.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -127,9 +130,9 @@ struct EvalOptions {
     if (ground_truth_path.empty()) return "--ground_truth is required";
     if (output_directory.empty()) return "--out is required (output directory)";
     if (names.size() != prediction_paths.size()) {
-      return "--names='" + flags.names + "' has " + std::to_string(names.size()) +
-             " names for " + std::to_string(prediction_paths.size()) +
-             " prediction files";
+      return "--names='" + flags.names + "' has " +
+             std::to_string(names.size()) + " names for " +
+             std::to_string(prediction_paths.size()) + " prediction files";
     }
     std::set<std::string> seen;
     for (const std::string& name : names) {
@@ -182,6 +185,26 @@ int WriteAndPrint(const std::vector<eval::NamedReport>& reports,
   return 0;
 }
 
+std::string EvalCommandOptions::Check() const {
+  if (heads.empty()) return EvalOptions::FromFlags(*this).Check().value_or("");
+  const std::vector<std::string> head_paths = SplitList(heads);
+  const size_t num_names =
+      names.empty() ? head_paths.size() : SplitList(names).size();
+  if (cache.empty()) return "--heads needs --cache (the test feature cache)";
+  if (out.empty()) return "--out is required (output directory)";
+  if (!predictions.empty() || !ground_truth.empty()) {
+    return "give either --heads with --cache, or --predictions with "
+           "--ground_truth";
+  }
+  if (num_names != head_paths.size()) {
+    return "--names has " + std::to_string(num_names) + " names for " +
+           std::to_string(head_paths.size()) + " heads files";
+  }
+  if (tta != "none" && tta != "flip")
+    return "--tta: unknown value '" + tta + "' (none, flip)";
+  return "";
+}
+
 // `posereg eval --heads=H1.h5[,H2.h5] --cache=TEST.h5`: every head file is a
 // run; each cache sample is predicted by its class's head.
 int RunEvalHeads(const EvalCommandOptions& cmd) {
@@ -189,23 +212,6 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
   std::vector<std::string> names = SplitList(cmd.names);
   if (cmd.names.empty()) {
     for (const std::string& path : head_paths) names.push_back(FileStem(path));
-  }
-  if (cmd.cache.empty())
-    return Fail("eval: --heads needs --cache (the test feature cache)");
-  if (cmd.out.empty())
-    return Fail("eval: --out is required (output directory)");
-  if (!cmd.predictions.empty() || !cmd.ground_truth.empty()) {
-    return Fail(
-        "eval: give either --heads with --cache, or --predictions with "
-        "--ground_truth");
-  }
-  if (names.size() != head_paths.size()) {
-    return Fail("eval: --names has " + std::to_string(names.size()) +
-                " names for " + std::to_string(head_paths.size()) +
-                " heads files");
-  }
-  if (cmd.tta != "none" && cmd.tta != "flip") {
-    return Fail("eval: --tta: unknown value '" + cmd.tta + "' (none, flip)");
   }
   try {
     const features::FeatureCache cache = features::ReadFeatureCache(cmd.cache);
@@ -253,9 +259,10 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
 int RunEval(int argc, char** argv) {
   EvalCommandOptions cmd;
   ParseCommandOptions("eval", argc, argv, &cmd);
+  if (const std::string error = cmd.Check(); !error.empty())
+    return Fail("eval: " + error);
   if (!cmd.heads.empty()) return RunEvalHeads(cmd);
   const EvalOptions options = EvalOptions::FromFlags(cmd);
-  if (auto problem = options.Check()) return Fail(*problem);
 
   std::string error;
   std::vector<eval::PoseGroundTruth> ground_truth;

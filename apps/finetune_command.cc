@@ -63,6 +63,15 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
              "Stop after this many epochs, leaving a checkpoint to resume "
              "from (0: no limit)");
   AddSharedFlag(flags, "seed", &o.seed);
+  flags->SetsField("out", "out_dir");
+  // finetune's own flags are the library's fields with a prefix (compare and
+  // demo pass fit's and finetune's flags side by side).
+  for (const char* field :
+       {"epochs", "batch_size", "optimizer", "learning_rate", "schedule",
+        "momentum", "weight_decay", "rescale_heads", "flip", "box_shift",
+        "box_scale", "val_split", "keep_best"}) {
+    flags->SetsField(std::string("finetune_") + field, field);
+  }
 }
 
 bool FinetuneCommandOptions::Resolve(train::FinetuneOptions* options,
@@ -82,9 +91,16 @@ bool FinetuneCommandOptions::Resolve(train::FinetuneOptions* options,
       o.class_ids.push_back(id);
     }
   }
-  if (!o.Check(error)) return false;
+  if (const util::OptionError problem = o.Check(); !problem.ok()) {
+    *error = FlagsExplain(*this, problem);
+    return false;
+  }
   *options = o;
   return true;
+}
+
+std::string FinetuneCommandOptions::Check() const {
+  return ConversionError(*this, &FinetuneCommandOptions::Resolve);
 }
 
 namespace {

@@ -23,6 +23,8 @@ struct FinetuneCommandOptions {
   void AddFlags(FlagTable* flags);
   // The library's options, or false with *error naming the flag.
   bool Resolve(train::FinetuneOptions* options, std::string* error) const;
+  // Empty when the options can run, else Resolve's error.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
   // "finetune" and the flags that differ from the defaults.
   std::vector<std::string> ToArgs() const {

@@ -177,14 +177,18 @@ void FitCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("max_seconds_per_head", &o.max_wall_seconds,
              "Stop a head's training after this many seconds (0: no limit)");
   AddSharedFlag(flags, "seed", &o.seed);
+  flags->SetsField("mse_warm_start", "stage1");
+  flags->SetsField("loss", "stage2_loss");
+  flags->SetsField("weight_decay", "weight_decay_candidates");
+  flags->SetsField("line_search", "line_search_direction");
+  flags->SetsField("lbfgs_segment", "lbfgs_segment_iterations");
+  flags->SetsField("max_seconds_per_head", "max_wall_seconds");
 }
 
 std::string FitCommandOptions::Check() const {
   if (cache.empty()) return "--cache is required";
   if (out.empty()) return "--out is required";
-  std::string error;
-  if (!Resolved().Check(&error)) return error;
-  return "";
+  return FlagsExplain(*this, Resolved().Check());
 }
 
 train::FitOptions FitCommandOptions::Resolved() const {

@@ -212,6 +212,19 @@ void FlagTable::AddAlias(const std::string& alias, const std::string& name) {
 
 void FlagTable::BeginCommonFlags() { in_common_ = true; }
 
+void FlagTable::SetsField(const std::string& flag, const std::string& field) {
+  field_to_flag_.emplace_back(field, flag);
+}
+
+std::string FlagTable::Explain(const util::OptionError& error) const {
+  if (error.field.empty()) return error.problem;
+  for (const auto& [field, flag] : field_to_flag_) {
+    if (field == error.field) return "--" + flag + error.problem;
+  }
+  if (Find(error.field) != nullptr) return "--" + error.field + error.problem;
+  return error.Message();
+}
+
 const FlagTable::Flag* FlagTable::Find(const std::string& name) const {
   std::string target = name;
   for (const auto& [alias, flag] : aliases_) {

@@ -30,6 +30,8 @@
 #include <string>
 #include <vector>
 
+#include "src/util/option_error.h"
+
 namespace posereg::apps {
 
 class FlagTable {
@@ -61,6 +63,15 @@ class FlagTable {
   void AddAlias(const std::string& alias, const std::string& name);
   // The flags added after this call are listed under "Common flags:".
   void BeginCommonFlags();
+  // Flag `flag` sets the library options field `field`, whose name is not
+  // the flag's (e.g. --finetune_epochs sets FinetuneOptions::epochs), so
+  // that Explain names the flag.
+  void SetsField(const std::string& flag, const std::string& field);
+  // A library Check()'s error as the command line says it: the field
+  // replaced by the flag that sets it ("--finetune_epochs must be >= 1, got
+  // 0"): the flag declared by SetsField, else the flag of the field's name.
+  // A field that no flag sets keeps its library name.
+  std::string Explain(const util::OptionError& error) const;
 
   // Parses argv[1..argc) ("--name=value", "--name value", "-name=value";
   // for booleans also "--name" and "--noname"). Arguments that do not
@@ -106,6 +117,7 @@ class FlagTable {
 
   std::vector<Flag> flags_;
   std::vector<std::pair<std::string, std::string>> aliases_;
+  std::vector<std::pair<std::string, std::string>> field_to_flag_;
   std::vector<std::string> given_;
   bool in_common_ = false;
   bool help_requested_ = false;
@@ -117,6 +129,17 @@ nlohmann::json FlagsToJson(const Options& options) {
   FlagTable table;
   copy.AddFlags(&table);
   return table.ToJson();
+}
+
+// `error` (from the Check() of the library options inside `options`) with
+// its field named by its flag in `options`' table (FlagTable::Explain).
+template <typename Options>
+std::string FlagsExplain(const Options& options,
+                         const util::OptionError& error) {
+  Options copy = options;
+  FlagTable table;
+  copy.AddFlags(&table);
+  return table.Explain(error);
 }
 
 // `command` and the flags that reproduce `options` (those that differ from

@@ -31,6 +31,8 @@ struct ImportCommandOptions {
   std::string match = "auto";
 
   void AddFlags(FlagTable* flags);
+  // Empty when the options can run, else one line naming the flag.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -74,36 +76,48 @@ bool ParseMean(const std::string& text, std::vector<double>* mean,
   return true;
 }
 
+bool ParseMatch(const std::string& text, network::ImportOptions::Match* match) {
+  using Match = network::ImportOptions::Match;
+  if (text == "auto") {
+    *match = Match::kAuto;
+  } else if (text == "name") {
+    *match = Match::kByName;
+  } else if (text == "order") {
+    *match = Match::kByOrder;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+std::string ImportCommandOptions::Check() const {
+  const bool caffe = !caffe_prototxt.empty() || !caffe_model.empty();
+  if (caffe == !onnx.empty())
+    return "give either --caffe_prototxt and --caffe_model, or --onnx";
+  if (caffe && (caffe_prototxt.empty() || caffe_model.empty()))
+    return "--caffe_prototxt and --caffe_model go together";
+  if (arch.empty()) return "--arch is required";
+  if (out.empty()) return "--out is required";
+  network::ImportOptions::Match unused_match;
+  if (!ParseMatch(match, &unused_match))
+    return "--match must be auto, name or order, got '" + match + "'";
+  std::vector<double> unused_mean;
+  std::string error;
+  if (!ParseMean(mean, &unused_mean, &error)) return error;
+  return "";
+}
+
 int RunImport(int argc, char** argv) {
   ImportCommandOptions cmd;
   ParseCommandOptions("import", argc, argv, &cmd);
-
-  using network::ImportOptions;
-  const bool caffe = !cmd.caffe_prototxt.empty() || !cmd.caffe_model.empty();
-  const bool onnx = !cmd.onnx.empty();
-  if (caffe == onnx)
-    return Fail(
-        "import: give either --caffe_prototxt and --caffe_model, or "
-        "--onnx");
-  if (caffe && (cmd.caffe_prototxt.empty() || cmd.caffe_model.empty()))
-    return Fail("import: --caffe_prototxt and --caffe_model go together");
-  if (cmd.arch.empty()) return Fail("import: --arch is required");
-  if (cmd.out.empty()) return Fail("import: --out is required");
-  ImportOptions options;
-  if (cmd.match == "auto") {
-    options.match = ImportOptions::Match::kAuto;
-  } else if (cmd.match == "name") {
-    options.match = ImportOptions::Match::kByName;
-  } else if (cmd.match == "order") {
-    options.match = ImportOptions::Match::kByOrder;
-  } else {
-    return Fail("import: --match must be auto, name or order, got '" +
-                cmd.match + "'");
-  }
+  if (const std::string error = cmd.Check(); !error.empty())
+    return Fail("import: " + error);
+  const bool caffe = !cmd.caffe_prototxt.empty();
+  network::ImportOptions options;
+  ParseMatch(cmd.match, &options.match);
   network::ModelMetadata metadata;
   std::string error;
-  if (!ParseMean(cmd.mean, &metadata.preprocessing.mean, &error))
-    return Fail("import: " + error);
+  ParseMean(cmd.mean, &metadata.preprocessing.mean, &error);
 
   auto net = network::Network::FromFile(cmd.arch, &error);
   if (!net) return Fail(error);

@@ -46,6 +46,9 @@ struct PredictCommandOptions {
   std::optional<std::string> border;
 
   void AddFlags(FlagTable* flags);
+  // Empty when the flags are well formed, else one line naming the flag;
+  // the files they name are checked by RunPredict.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -198,27 +201,34 @@ bool CheckCacheAgainst(const PredictCommandOptions& cmd,
   return true;
 }
 
+std::string PredictCommandOptions::Check() const {
+  if (model.empty()) return "--model is required";
+  if (heads.empty()) return "--heads is required";
+  if (image.empty()) return "--image is required";
+  if (box.empty()) return "--box=x1,y1,x2,y2 is required";
+  if (class_name.empty()) return "--class is required";
+  if (tta != "flip" && tta != "none")
+    return "--tta: unknown value '" + tta + "' (none, flip)";
+  std::string error;
+  augment::Box parsed_box;
+  if (!ParseBox(box, &parsed_box, &error)) return error;
+  const std::string problem = augment::CheckBox(parsed_box);
+  if (!problem.empty()) return "--box: " + problem;
+  if (data::Pascal3dClassId(class_name) < 0)
+    return "--class: unknown class '" + class_name + "'";
+  return "";
+}
+
 int RunPredict(int argc, char** argv) {
   PredictCommandOptions cmd;
   ParseCommandOptions("predict", argc, argv, &cmd);
-  if (cmd.model.empty()) return Fail("predict: --model is required");
-  if (cmd.heads.empty()) return Fail("predict: --heads is required");
-  if (cmd.image.empty()) return Fail("predict: --image is required");
-  if (cmd.box.empty()) return Fail("predict: --box=x1,y1,x2,y2 is required");
-  if (cmd.class_name.empty()) return Fail("predict: --class is required");
+  if (const std::string error = cmd.Check(); !error.empty())
+    return Fail("predict: " + error);
   const bool flip_tta = cmd.tta == "flip";
-  if (!flip_tta && cmd.tta != "none") {
-    return Fail("predict: --tta: unknown value '" + cmd.tta + "' (none, flip)");
-  }
   std::string error;
   augment::Box box;
-  if (!ParseBox(cmd.box, &box, &error)) return Fail("predict: " + error);
-  const std::string problem = augment::CheckBox(box);
-  if (!problem.empty()) return Fail("predict: --box: " + problem);
+  ParseBox(cmd.box, &box, &error);
   const std::string& cls = cmd.class_name;
-  if (data::Pascal3dClassId(cls) < 0) {
-    return Fail("predict: --class: unknown class '" + cls + "'");
-  }
 
   // Inputs that are only files: checked before the network is loaded.
   if (!util::FileExists(cmd.image)) {

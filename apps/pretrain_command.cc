@@ -58,6 +58,12 @@ struct PretrainCommandOptions {
   int64_t max_steps = 0;
 
   void AddFlags(FlagTable* flags);
+  // The library's options (paths resolved), or false with *error naming the
+  // flag.
+  bool ToPretrainOptions(train::PretrainOptions* options,
+                         std::string* error) const;
+  // Empty when the options can run, else ToPretrainOptions' error.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -140,69 +146,94 @@ void PretrainCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("max_steps", &max_steps,
              "Stop after this many steps in this run, with a checkpoint to "
              "resume from (0: no limit)");
+  flags->SetsField("arch", "architecture");
+  flags->SetsField("occlusion", "occlusion_probability");
+  flags->SetsField("truncation", "truncation_probability");
+  flags->SetsField("flip", "flip_probability");
+  flags->SetsField("backgrounds", "backgrounds_dir");
+  flags->SetsField("curves", "curves_png");
 }
 
-int RunPretrain(int argc, char** argv) {
-  PretrainCommandOptions cmd;
-  ParseCommandOptions("pretrain", argc, argv, &cmd);
-  if (cmd.out.empty()) return Fail("pretrain: --out is required (model file)");
-  if (Common().threads < 0)
-    return Fail("pretrain: --threads must be >= 0, got " +
-                std::to_string(Common().threads));
-  if (Common().threads > 0) omp_set_num_threads(Common().threads);
-
-  train::PretrainOptions o;
-  o.architecture = cmd.arch;
+bool PretrainCommandOptions::ToPretrainOptions(train::PretrainOptions* options,
+                                               std::string* error) const {
+  train::PretrainOptions& o = *options;
+  o = train::PretrainOptions();
+  o.architecture = arch;
   if (o.architecture.empty()) {
     o.architecture = "data/arch/vggm_small.json";
     if (!util::FileExists(o.architecture))
       o.architecture = std::string(POSEREG_SOURCE_DIR) + "/" + o.architecture;
   }
-  if (!util::FileExists(o.architecture))
-    return Fail("pretrain: --arch: file '" + o.architecture + "' not found");
-  if (!train::ParsePretrainTarget(cmd.target, &o.target))
-    return Fail("pretrain: --target: unknown value '" + cmd.target +
-                "' (instance, instance_view, category, viewpoint)");
-  o.out = cmd.out;
-  o.checkpoint = cmd.checkpoint;
-  o.log_csv = cmd.log_csv;
-  o.steps_csv = cmd.steps_csv;
-  o.curves_png = cmd.curves;
-  o.cad_per_class = cmd.cad_per_class;
-  o.view_bins = cmd.view_bins;
-  o.elevation_bins = cmd.elevation_bins;
-  o.theta_bins = cmd.theta_bins;
-  o.cad_seed = cmd.cad_seed;
-  o.render_size = cmd.render_size;
-  o.supersample = cmd.supersample;
-  o.uniform_fraction = cmd.uniform_fraction;
-  o.occlusion_probability = cmd.occlusion;
-  o.truncation_probability = cmd.truncation;
-  o.backgrounds_dir = cmd.backgrounds;
-  o.context_padding = cmd.context_padding;
-  o.box_shift = cmd.box_shift;
-  o.box_scale = cmd.box_scale;
-  o.flip_probability = cmd.flip;
-  o.render_threads = cmd.render_threads;
-  o.epochs = cmd.epochs;
-  o.images_per_epoch = cmd.images_per_epoch;
-  o.val_images = cmd.val_images;
-  o.batch_size = cmd.batch_size;
-  o.optimizer = cmd.optimizer;
-  o.learning_rate = cmd.learning_rate;
-  o.schedule = cmd.schedule;
-  o.warmup_steps = cmd.warmup_steps;
-  o.dropout = cmd.dropout;
-  o.momentum = cmd.momentum;
-  o.weight_decay = cmd.weight_decay;
-  o.seed = cmd.seed;
-  o.checkpoint_every = cmd.checkpoint_every;
-  o.log_every = cmd.log_every;
-  o.max_steps = cmd.max_steps;
+  if (!util::FileExists(o.architecture)) {
+    *error = "--arch: file '" + o.architecture + "' not found";
+    return false;
+  }
+  if (!train::ParsePretrainTarget(target, &o.target)) {
+    *error = "--target: unknown value '" + target +
+             "' (instance, instance_view, category, viewpoint)";
+    return false;
+  }
+  o.out = out;
+  o.checkpoint = checkpoint;
+  o.log_csv = log_csv;
+  o.steps_csv = steps_csv;
+  o.curves_png = curves;
+  o.cad_per_class = cad_per_class;
+  o.view_bins = view_bins;
+  o.elevation_bins = elevation_bins;
+  o.theta_bins = theta_bins;
+  o.cad_seed = cad_seed;
+  o.render_size = render_size;
+  o.supersample = supersample;
+  o.uniform_fraction = uniform_fraction;
+  o.occlusion_probability = occlusion;
+  o.truncation_probability = truncation;
+  o.backgrounds_dir = backgrounds;
+  o.context_padding = context_padding;
+  o.box_shift = box_shift;
+  o.box_scale = box_scale;
+  o.flip_probability = flip;
+  o.render_threads = render_threads;
+  o.epochs = epochs;
+  o.images_per_epoch = images_per_epoch;
+  o.val_images = val_images;
+  o.batch_size = batch_size;
+  o.optimizer = optimizer;
+  o.learning_rate = learning_rate;
+  o.schedule = schedule;
+  o.warmup_steps = warmup_steps;
+  o.dropout = dropout;
+  o.momentum = momentum;
+  o.weight_decay = weight_decay;
+  o.seed = seed;
+  o.checkpoint_every = checkpoint_every;
+  o.log_every = log_every;
+  o.max_steps = max_steps;
   o.show_progress = !Common().quiet;
   o.ResolvePaths();
+  if (const util::OptionError problem = o.Check(); !problem.ok()) {
+    *error = FlagsExplain(*this, problem);
+    return false;
+  }
+  return true;
+}
+
+std::string PretrainCommandOptions::Check() const {
+  return ConversionError(*this, &PretrainCommandOptions::ToPretrainOptions);
+}
+
+int RunPretrain(int argc, char** argv) {
+  PretrainCommandOptions cmd;
+  ParseCommandOptions("pretrain", argc, argv, &cmd);
+  if (Common().threads < 0)
+    return Fail("pretrain: --threads must be >= 0, got " +
+                std::to_string(Common().threads));
+  if (Common().threads > 0) omp_set_num_threads(Common().threads);
+  if (const std::string error = cmd.Check(); !error.empty())
+    return Fail("pretrain: " + error);
+  train::PretrainOptions o;
   std::string error;
-  if (!o.Check(&error)) return Fail("pretrain: --" + error);
+  cmd.ToPretrainOptions(&o, &error);  // checked
   if (cmd.plot_only) {
     std::vector<train::PretrainEpochStats> epochs;
     std::vector<train::PretrainStepLog> steps;

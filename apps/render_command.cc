@@ -75,6 +75,8 @@ void RenderCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("sheet_per_class", &sheet_per_class,
              "Contact sheet columns (samples per class)");
   flags->Add("sheet_cell", &sheet_cell, "Contact sheet cell size in pixels");
+  flags->SetsField("out", "out_dir");
+  flags->SetsField("backgrounds", "backgrounds_dir");
 }
 
 namespace {
@@ -107,42 +109,70 @@ bool WritePng(const std::string& path, const cv::Mat& image,
       path, std::string(bytes.begin(), bytes.end()), error);
 }
 
+}  // namespace
+
+bool RenderCommandOptions::ToDatasetOptions(
+    render::RenderDatasetOptions* options, std::string* error) const {
+  render::RenderDatasetOptions& o = *options;
+  o = render::RenderDatasetOptions();
+  if (!ParseClasses(classes, &o.classes, error)) return false;
+  o.out_dir = out;
+  o.images_per_class = images_per_class;
+  if (!render::ParseSamplerKind(sampler, &o.sampler)) {
+    *error = "--sampler: must be real or uniform, got \"" + sampler + "\"";
+    return false;
+  }
+  o.pose_list = pose_list;
+  o.split = split;
+  o.source = source;
+  o.seed = seed;
+  o.cad_seed = cad_seed;
+  o.cad_per_class = cad_per_class;
+  o.backgrounds_dir = backgrounds;
+  o.image_format = image_format;
+  o.jpeg_quality = jpeg_quality;
+  o.write_masks = write_masks;
+  o.overwrite = overwrite;
+  o.threads = Common().threads;
+  o.show_progress = !Common().quiet;
+  o.synth.width = o.synth.height = size;
+  o.synth.supersample = supersample;
+  o.synth.viewport = viewport;
+  o.synth.fill_min = fill_min;
+  o.synth.fill_max = fill_max;
+  o.synth.truncation_probability = truncation;
+  o.synth.occlusion_probability = occlusion;
+  o.synth.occlusion_flag_fraction = occlusion_flag_fraction;
+  o.synth.noise_sigma = noise;
+
+  if (o.out_dir.empty() && contact_sheet.empty()) {
+    *error = "--out: required (or --contact_sheet=FILE.png)";
+    return false;
+  }
+  if (!contact_sheet.empty() && (sheet_per_class < 1 || sheet_cell < 32)) {
+    *error = "--sheet_per_class must be >= 1 and --sheet_cell >= 32";
+    return false;
+  }
+  // A contact sheet of fresh samples writes no dataset: only the
+  // synthesizer's settings matter then.
+  const util::OptionError problem =
+      o.out_dir.empty() ? util::OptionError{"", o.synth.Check()} : o.Check();
+  *error = FlagsExplain(*this, problem);
+  return error->empty();
+}
+
+std::string RenderCommandOptions::Check() const {
+  return ConversionError(*this, &RenderCommandOptions::ToDatasetOptions);
+}
+
+namespace {
+
 int RunRender(int argc, char** argv) {
   RenderCommandOptions cmd;
   ParseCommandOptions("render", argc, argv, &cmd);
   render::RenderDatasetOptions o;
   std::string error;
-  if (!ParseClasses(cmd.classes, &o.classes, &error)) return Fail(error);
-  o.out_dir = cmd.out;
-  o.images_per_class = cmd.images_per_class;
-  if (!render::ParseSamplerKind(cmd.sampler, &o.sampler))
-    return Fail("--sampler: must be real or uniform, got \"" + cmd.sampler +
-                "\"");
-  o.pose_list = cmd.pose_list;
-  o.split = cmd.split;
-  o.source = cmd.source;
-  o.seed = cmd.seed;
-  o.cad_seed = cmd.cad_seed;
-  o.cad_per_class = cmd.cad_per_class;
-  o.backgrounds_dir = cmd.backgrounds;
-  o.image_format = cmd.image_format;
-  o.jpeg_quality = cmd.jpeg_quality;
-  o.write_masks = cmd.write_masks;
-  o.overwrite = cmd.overwrite;
-  o.threads = Common().threads;
-  o.show_progress = !Common().quiet;
-  o.synth.width = o.synth.height = cmd.size;
-  o.synth.supersample = cmd.supersample;
-  o.synth.viewport = cmd.viewport;
-  o.synth.fill_min = cmd.fill_min;
-  o.synth.fill_max = cmd.fill_max;
-  o.synth.truncation_probability = cmd.truncation;
-  o.synth.occlusion_probability = cmd.occlusion;
-  o.synth.occlusion_flag_fraction = cmd.occlusion_flag_fraction;
-  o.synth.noise_sigma = cmd.noise;
-
-  if (o.out_dir.empty() && cmd.contact_sheet.empty())
-    return Fail("--out: required (or --contact_sheet=FILE.png)");
+  if (!cmd.ToDatasetOptions(&o, &error)) return Fail(error);
   if (!o.out_dir.empty()) {
     render::RenderDatasetStats stats;
     if (!render::RenderDataset(o, &stats, &error)) return Fail(error);
@@ -155,8 +185,6 @@ int RunRender(int argc, char** argv) {
         o.out_dir.c_str());
   }
   if (cmd.contact_sheet.empty()) return 0;
-  if (cmd.sheet_per_class < 1 || cmd.sheet_cell < 32)
-    return Fail("--sheet_per_class must be >= 1 and --sheet_cell >= 32");
   std::vector<std::vector<render::SheetItem>> rows;
   const std::string dataset = !cmd.dataset.empty() ? cmd.dataset : o.out_dir;
   if (!dataset.empty()) {
@@ -165,8 +193,6 @@ int RunRender(int argc, char** argv) {
       return Fail(error);
   } else {
     // Fresh samples in memory, nothing written but the sheet.
-    const std::string check = o.synth.Check();
-    if (!check.empty()) return Fail(check);
     std::vector<int> classes = o.classes;
     if (classes.empty())
       for (int c = 0; c < 12; ++c) classes.push_back(c);

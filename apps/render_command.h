@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "apps/flags.h"
+#include "src/render/dataset_generator.h"
 
 namespace posereg::apps {
 
@@ -43,6 +44,12 @@ struct RenderCommandOptions {
   int sheet_cell = 160;
 
   void AddFlags(FlagTable* flags);
+  // The library's options, checked; false with *error, one line naming the
+  // flag.
+  bool ToDatasetOptions(render::RenderDatasetOptions* options,
+                        std::string* error) const;
+  // Empty when the options can run, else ToDatasetOptions' error.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
   // "render" and the flags that differ from the defaults.
   std::vector<std::string> ToArgs() const {

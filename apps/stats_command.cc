@@ -38,6 +38,8 @@ struct StatsCommandOptions {
   bool fail_on_bad_file = false;
 
   void AddFlags(FlagTable* flags);
+  // Empty when the options can run, else StatsRun::FromFlags' error.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -115,12 +117,20 @@ struct StatsRun {
   }
 };
 
+std::string StatsCommandOptions::Check() const {
+  StatsRun unused;
+  std::string error;
+  unused.FromFlags(*this, &error);
+  return error;
+}
+
 int RunStats(int argc, char** argv) {
   StatsCommandOptions cmd;
   ParseCommandOptions("stats", argc, argv, &cmd);
+  if (const std::string error = cmd.Check(); !error.empty()) return Fail(error);
   StatsRun options;
   std::string error;
-  if (!options.FromFlags(cmd, &error)) return Fail(error);
+  options.FromFlags(cmd, &error);  // checked
 
   data::DatasetOptions dataset_options;
   dataset_options.fail_on_bad_file = options.fail_on_bad_file;

@@ -35,6 +35,8 @@ struct SynthCacheCommandOptions {
   uint64_t sample_seed = 2;
 
   void AddFlags(FlagTable* flags);
+  // Empty when the options can run, else one line naming the flag.
+  std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
@@ -68,41 +70,40 @@ std::vector<std::string> SplitNames(const std::string& text) {
   return names;
 }
 
+std::string SynthCacheCommandOptions::Check() const {
+  if (out.empty()) return "--out is required (the cache file to write)";
+  const std::vector<std::string> names = SplitNames(class_names);
+  if (names.empty()) return "--class_names is empty";
+  std::set<std::string> seen;
+  for (const std::string& name : names) {
+    if (name.empty())
+      return "--class_names: empty name in '" + class_names + "'";
+    if (!seen.insert(name).second)
+      return "--class_names: '" + name + "' appears twice";
+  }
+  if (samples_per_class < 1) {
+    return "--samples_per_class must be >= 1, got " +
+           std::to_string(samples_per_class);
+  }
+  if (feature_dim < 1)
+    return "--feature_dim must be >= 1, got " + std::to_string(feature_dim);
+  if (embedding_dim < 1) {
+    return "--embedding_dim must be >= 1, got " + std::to_string(embedding_dim);
+  }
+  if (!std::isfinite(noise_sigma) || noise_sigma < 0) {
+    return "--noise_sigma must be a finite number >= 0, got " +
+           std::to_string(noise_sigma);
+  }
+  return "";
+}
+
 int RunSynthCache(int argc, char** argv) {
   SynthCacheCommandOptions cmd;
   ParseCommandOptions("synth-cache", argc, argv, &cmd);
-  if (cmd.out.empty())
-    return Fail("synth-cache: --out is required (the cache file to write)");
+  if (const std::string error = cmd.Check(); !error.empty())
+    return Fail("synth-cache: " + error);
   features::SyntheticCacheOptions o;
   o.class_names = SplitNames(cmd.class_names);
-  std::set<std::string> seen;
-  if (o.class_names.empty()) return Fail("synth-cache: --class_names is empty");
-  for (const std::string& name : o.class_names) {
-    if (name.empty()) {
-      return Fail("synth-cache: --class_names: empty name in '" +
-                  cmd.class_names + "'");
-    }
-    if (!seen.insert(name).second) {
-      return Fail("synth-cache: --class_names: '" + name + "' appears twice");
-    }
-  }
-  if (cmd.samples_per_class < 1) {
-    return Fail("synth-cache: --samples_per_class must be >= 1, got " +
-                std::to_string(cmd.samples_per_class));
-  }
-  if (cmd.feature_dim < 1) {
-    return Fail("synth-cache: --feature_dim must be >= 1, got " +
-                std::to_string(cmd.feature_dim));
-  }
-  if (cmd.embedding_dim < 1) {
-    return Fail("synth-cache: --embedding_dim must be >= 1, got " +
-                std::to_string(cmd.embedding_dim));
-  }
-  if (!std::isfinite(cmd.noise_sigma) || cmd.noise_sigma < 0) {
-    return Fail(
-        "synth-cache: --noise_sigma must be a finite number >= 0, got " +
-        std::to_string(cmd.noise_sigma));
-  }
   o.samples_per_class = cmd.samples_per_class;
   o.feature_dim = cmd.feature_dim;
   o.hidden_dim = cmd.embedding_dim;

@@ -282,49 +282,9 @@ struct ModelInfo {
 bool LoadFeatureModel(const CacheBuildOptions& o, ModelInfo* info,
                       std::string* error) {
   network::ArchitectureSpec spec;
+  if (!util::OptionsValid(CheckModelMatches(o, &spec), error)) return false;
+  const int side = spec.input_shape[1];
   network::ModelMetadata metadata;
-  try {
-    if (!util::FileExists(o.model)) {
-      *error = o.model + ": model file not found";
-      return false;
-    }
-    if (!util::IsHdf5File(o.model)) {
-      *error = o.model + ": not an HDF5 model file";
-      return false;
-    }
-    util::HdfFile file(o.model, util::HdfFile::Mode::kRead);
-    if (!network::ReadNetworkArchitecture(file, "/", &spec, error))
-      return false;
-  } catch (const std::exception& e) {
-    *error = o.model + ": " + e.what();
-    return false;
-  }
-  if (spec.LayerIndex(o.layer) < 0) {
-    std::string names;
-    for (const auto& layer : spec.layers)
-      names += (names.empty() ? "" : ", ") + layer.name;
-    *error = o.model + ": --layer=" + o.layer + " is not a layer of network '" +
-             spec.name + "' (layers: " + names + ")";
-    return false;
-  }
-  const network::Shape& input = spec.input_shape;
-  if (input.rank() != 3 || input[0] != 3) {
-    *error = o.model + ": network input " + input.ToString() +
-             " is not a 3-channel image [3, H, W]: not a feature network";
-    return false;
-  }
-  if (input[1] != input[2]) {
-    *error = o.model + ": network input " + input.ToString() +
-             " is not square; crops are S x S";
-    return false;
-  }
-  const int side = input[1];
-  if (o.crop_size > 0 && o.crop_size != side) {
-    *error = o.model + ": model input is " + std::to_string(side) + "x" +
-             std::to_string(side) +
-             ", --crop_size=" + std::to_string(o.crop_size) + " does not match";
-    return false;
-  }
   if (!network::ReadModelMetadata(o.model, &metadata, error)) return false;
   if (!metadata.has_preprocessing) {
     *error = o.model +
@@ -339,7 +299,7 @@ bool LoadFeatureModel(const CacheBuildOptions& o, ModelInfo* info,
     *error = o.model + ": /preprocessing input size " +
              std::to_string(p.input_height) + "x" +
              std::to_string(p.input_width) +
-             " does not match the network input " + input.ToString();
+             " does not match the network input " + spec.input_shape.ToString();
     return false;
   }
   std::string why;
@@ -362,6 +322,51 @@ bool LoadFeatureModel(const CacheBuildOptions& o, ModelInfo* info,
 }
 
 }  // namespace
+
+util::OptionError CheckModelMatches(const CacheBuildOptions& o,
+                                    network::ArchitectureSpec* spec_out) {
+  using Error = util::OptionError;
+  network::ArchitectureSpec spec;
+  try {
+    if (!util::FileExists(o.model))
+      return Error{"", o.model + ": model file not found"};
+    if (!util::IsHdf5File(o.model))
+      return Error{"", o.model + ": not an HDF5 model file"};
+    util::HdfFile file(o.model, util::HdfFile::Mode::kRead);
+    std::string why;
+    if (!network::ReadNetworkArchitecture(file, "/", &spec, &why))
+      return Error{"", why};
+  } catch (const std::exception& e) {
+    return Error{"", o.model + ": " + e.what()};
+  }
+  if (spec.LayerIndex(o.layer) < 0) {
+    std::string names;
+    for (const auto& layer : spec.layers)
+      names += (names.empty() ? "" : ", ") + layer.name;
+    return Error{"layer", "=" + o.layer + " is not a layer of network '" +
+                              spec.name + "' (layers: " + names + ") in " +
+                              o.model};
+  }
+  const network::Shape& input = spec.input_shape;
+  if (input.rank() != 3 || input[0] != 3) {
+    return Error{"", o.model + ": network input " + input.ToString() +
+                         " is not a 3-channel image [3, H, W]: not a feature "
+                         "network"};
+  }
+  if (input[1] != input[2]) {
+    return Error{"", o.model + ": network input " + input.ToString() +
+                         " is not square; crops are S x S"};
+  }
+  const int side = input[1];
+  if (o.crop_size > 0 && o.crop_size != side) {
+    return Error{"crop_size", "=" + std::to_string(o.crop_size) +
+                                  " does not match the input of " + o.model +
+                                  " (" + std::to_string(side) + "x" +
+                                  std::to_string(side) + ")"};
+  }
+  if (spec_out != nullptr) *spec_out = std::move(spec);
+  return Error{};
+}
 
 // ---------------------------------------------------------------- options
 
@@ -404,41 +409,49 @@ const std::vector<std::string>& CacheBuildOptions::NonResultFields() {
   return fields;
 }
 
-std::string CacheBuildOptions::Check() const {
-  if (dataset.empty()) return "--dataset is required";
-  if (model.empty()) return "--model is required";
-  if (out.empty()) return "--out is required";
-  if (layer.empty()) return "--layer must name a layer";
+util::OptionError CacheBuildOptions::Check() const {
+  using Error = util::OptionError;
+  if (dataset.empty()) return Error{"dataset", " is required"};
+  if (model.empty()) return Error{"model", " is required"};
+  if (out.empty()) return Error{"out", " is required"};
+  if (layer.empty()) return Error{"layer", " must name a layer"};
   data::SampleFilter unused;
   if (!data::SampleFilterByName(filter, &unused)) {
-    return "--filter='" + filter + "' is not one of viewpoint, paper, vk";
+    return Error{"filter",
+                 "='" + filter + "' is not one of viewpoint, paper, vk"};
   }
   if (batch_size < 1 || batch_size > 65536) {
-    return "--batch_size=" + std::to_string(batch_size) +
-           " must be in [1, 65536]";
+    return Error{"batch_size",
+                 "=" + std::to_string(batch_size) + " must be in [1, 65536]"};
   }
   if (prefetch_batches < 1 || prefetch_batches > 64) {
-    return "--prefetch=" + std::to_string(prefetch_batches) +
-           " must be in [1, 64]";
+    return Error{"prefetch_batches", "=" + std::to_string(prefetch_batches) +
+                                         " must be in [1, 64]"};
   }
   if (num_shards < 1)
-    return "--num_shards=" + std::to_string(num_shards) + " must be >= 1";
+    return Error{"num_shards",
+                 "=" + std::to_string(num_shards) + " must be >= 1"};
   if (shard_index < 0 || shard_index >= num_shards) {
-    return "--shard_index=" + std::to_string(shard_index) + " must be in [0, " +
-           std::to_string(num_shards) + ")";
+    return Error{"shard_index", "=" + std::to_string(shard_index) +
+                                    " must be in [0, " +
+                                    std::to_string(num_shards) + ")"};
   }
   if (crop_size < 0)
-    return "--crop_size=" + std::to_string(crop_size) + " must be >= 0";
-  if (chunk_rows < 0) return "chunk_rows must be >= 0";
-  if (max_batches < 0) return "--max_batches must be >= 0";
+    return Error{"crop_size",
+                 "=" + std::to_string(crop_size) + " must be >= 0"};
+  if (chunk_rows < 0) return Error{"chunk_rows", " must be >= 0"};
+  if (max_batches < 0) return Error{"max_batches", " must be >= 0"};
   for (int id : class_ids) {
     if (id < 0 || id >= 12)
-      return "class id " + std::to_string(id) + " outside 0..11";
+      return Error{"class_ids",
+                   ": class id " + std::to_string(id) + " outside 0..11"};
   }
   SamplingOptions s = sampling;
   s.crop.output_size =
       std::max(1, crop_size > 0 ? crop_size : s.crop.output_size);
-  return s.Check();
+  // The crop and jitter checks name their own options ("crop option
+  // 'context_padding' ...", "jitter 'tilt' range ...").
+  return Error{"", s.Check()};
 }
 
 std::pair<int64_t, int64_t> ShardRange(int64_t n, int index, int count) {
@@ -492,7 +505,7 @@ std::string CacheBuildReport::Summary() const {
         << " features\n";
       break;
     case BuildOutcome::kStopped:
-      s << "cache: stopped after " << batches << " batches (--max_batches); "
+      s << "cache: stopped after " << batches << " batches (max_batches); "
         << rows << " rows in " << out
         << ".partial: run the same command again to continue\n";
       break;
@@ -519,7 +532,8 @@ std::string CacheBuildReport::Summary() const {
     s << "  reduced grids (" << notes.Total() << " objects):\n"
       << notes.Summary();
   if (!filtered.empty()) {
-    s << "  left out by --filter (" << filtered.Total() << " objects):\n"
+    s << "  left out by the sample filter (" << filtered.Total()
+      << " objects):\n"
       << filtered.Summary();
   }
   return s.str();
@@ -577,11 +591,7 @@ class CacheRun {
     *report_ = CacheBuildReport();
     report_->out = options_.out;
     report_->omp_wait_policy = util::OpenMpWaitPolicy();
-    const std::string problem = options_.Check();
-    if (!problem.empty()) {
-      *error = problem;
-      return false;
-    }
+    if (!util::OptionsValid(options_.Check(), error)) return false;
     if (!ListObjects(error) || !LoadModel(error) || !LoadCad(error) ||
         !MakeIdentity(error)) {
       return false;
@@ -620,7 +630,7 @@ class CacheRun {
     if (objects_.empty()) {
       *error = options_.dataset + ": split '" +
                (options_.split.empty() ? "(default)" : options_.split) +
-               "' with --filter=" + options_.filter + " has no objects" +
+               "' with filter=" + options_.filter + " has no objects" +
                (filtered.empty()
                     ? ""
                     : " (left out: " + std::to_string(filtered.Total()) + ")");
@@ -637,8 +647,8 @@ class CacheRun {
     report_->shard_begin = shard_begin_;
     report_->objects = shard_end_ - shard_begin_;
     if (report_->objects == 0) {
-      *error = "--shard_index=" + std::to_string(options_.shard_index) +
-               " of " + std::to_string(options_.num_shards) +
+      *error = "shard_index=" + std::to_string(options_.shard_index) + " of " +
+               std::to_string(options_.num_shards) +
                " has no objects (the split has " +
                std::to_string(report_->objects_total) + "): use fewer shards";
       return false;
@@ -679,7 +689,7 @@ class CacheRun {
       if (!cad_->LoadClass(c, error)) {
         *error +=
             " (azimuth jitter needs the CAD models; use a grid without azimuth "
-            "shifts, e.g. --jitter=azimuth=0, to cache without them)";
+            "shifts, e.g. azimuth=0, to cache without them)";
         return false;
       }
     }
@@ -724,7 +734,7 @@ class CacheRun {
       const std::string diff = CompareIdentity(stored, identity_);
       if (!diff.empty()) {
         *error = options_.out + ": exists from a run with other settings (" +
-                 diff + "); delete it or choose another --out";
+                 diff + "); delete it or choose another output file";
         return false;
       }
       report_->outcome = BuildOutcome::kAlreadyComplete;
@@ -736,7 +746,7 @@ class CacheRun {
       return true;
     } catch (const std::exception& e) {
       *error = options_.out + ": exists but is not a readable feature cache (" +
-               e.what() + "); delete it or choose another --out";
+               e.what() + "); delete it or choose another output file";
       return false;
     }
   }
@@ -782,7 +792,7 @@ class CacheRun {
         if (batch_size_ != options_.batch_size && options_.show_progress) {
           std::fprintf(stderr,
                        "posereg cache: resuming with the interrupted run's "
-                       "batch size %d (--batch_size=%d ignored: batches must "
+                       "batch size %d (batch_size=%d ignored: batches must "
                        "keep their composition)\n",
                        batch_size_, options_.batch_size);
         }
@@ -929,7 +939,7 @@ class CacheRun {
   }
 
   // The consumer, on the calling thread: the forward pass of every batch
-  // and its rows appended, until the final batch (*finished), --max_batches
+  // and its rows appended, until the final batch (*finished), max_batches
   // or a stop request. Throws what the network or the writer throw.
   void Consume(util::BufferPipeline<Batch>& pipeline, util::Progress* progress,
                Clock::time_point run_start, bool* finished) {
@@ -1101,11 +1111,11 @@ bool MergeFeatureCaches(const std::vector<std::string>& shards,
     return false;
   }
   if (out.empty()) {
-    *error = "cache-merge: --out is required";
+    *error = "cache-merge: no output file given";
     return false;
   }
   if (util::FileExists(out)) {
-    *error = out + ": exists; delete it or choose another --out";
+    *error = out + ": exists; delete it or choose another output file";
     return false;
   }
   struct Shard {

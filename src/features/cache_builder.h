@@ -46,7 +46,9 @@
 #include <utility>
 #include <vector>
 
+#include "network/architecture.h"
 #include "src/features/object_sampler.h"
+#include "src/util/option_error.h"
 
 namespace posereg::features {
 
@@ -83,8 +85,9 @@ struct CacheBuildOptions {
   // flight, leaving a resumable partial file.
   const std::atomic<bool>* stop = nullptr;
 
-  // Empty when valid, else one line naming the option and value.
-  std::string Check() const;
+  // Names the offending field and its value, e.g. {"num_shards", "=0 must
+  // be >= 1"}.
+  util::OptionError Check() const;
   // Every field but stop, by its name (a new field goes here too: the
   // partial and finished files' fingerprint is this JSON,
   // src/util/options_fingerprint.h; they keep it as attribute `options`).
@@ -144,6 +147,14 @@ struct CacheBuildReport {
   // One JSON object (machine-readable summary).
   nlohmann::json ToJson() const;
 };
+
+// The options against their model file (read here): it is a feature network
+// (input [3, S, S]), `layer` is one of its layers and crop_size, when set,
+// is S. A problem of the file itself names no field. *spec, when given,
+// receives the architecture read. BuildFeatureCache checks this too; a
+// caller may check it first to report the field its own way.
+util::OptionError CheckModelMatches(const CacheBuildOptions& options,
+                                    network::ArchitectureSpec* spec = nullptr);
 
 // Builds (or resumes, or finds complete) the cache described by `options`.
 // False with one line in *error on bad options, dataset, model, or a write

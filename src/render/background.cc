@@ -69,7 +69,7 @@ bool BackgroundSource::LoadPhotos(const std::string& directory,
   namespace fs = std::filesystem;
   std::error_code ec;
   if (!fs::is_directory(directory, ec)) {
-    *error = "--backgrounds: not a directory: " + directory;
+    *error = "backgrounds: not a directory: " + directory;
     return false;
   }
   std::vector<std::string> files;
@@ -83,14 +83,14 @@ bool BackgroundSource::LoadPhotos(const std::string& directory,
   }
   std::sort(files.begin(), files.end());
   if (files.empty()) {
-    *error = "--backgrounds: no .jpg/.png/.bmp images in " + directory;
+    *error = "backgrounds: no .jpg/.png/.bmp images in " + directory;
     return false;
   }
   photos_.clear();
   for (const auto& file : files) {
     cv::Mat bgr = cv::imread(file, cv::IMREAD_COLOR);
     if (bgr.empty()) {
-      *error = "--backgrounds: cannot decode image " + file;
+      *error = "backgrounds: cannot decode image " + file;
       return false;
     }
     const double s = 512.0 / std::max(bgr.cols, bgr.rows);

@@ -66,7 +66,7 @@ bool CheckRenderInfo(const RenderDatasetOptions& o, std::string* error) {
     nlohmann::json old = nlohmann::json::parse(existing, nullptr, false);
     if (old.is_discarded() || !old.contains("cad_seed") ||
         !old.contains("cad_per_class")) {
-      *error = path + ": not a posereg render_info.json (use --overwrite)";
+      *error = path + ": not a posereg render_info.json (use overwrite)";
       return false;
     }
     if (old["cad_seed"].get<uint64_t>() != o.cad_seed ||
@@ -76,7 +76,7 @@ bool CheckRenderInfo(const RenderDatasetOptions& o, std::string* error) {
                ", this run asks for " + std::to_string(o.cad_seed) + "/" +
                std::to_string(o.cad_per_class) +
                " (CAD indices would not match; use the same values or "
-               "--overwrite)";
+               "overwrite)";
       return false;
     }
     return true;
@@ -86,31 +86,33 @@ bool CheckRenderInfo(const RenderDatasetOptions& o, std::string* error) {
 
 }  // namespace
 
-std::string RenderDatasetOptions::Check() const {
-  if (out_dir.empty()) return "--out: required";
+util::OptionError RenderDatasetOptions::Check() const {
+  using Error = util::OptionError;
+  if (out_dir.empty()) return Error{"out_dir", ": required"};
   for (int c : classes)
     if (c < 0 || c >= 12)
-      return "--classes: unknown class id " + std::to_string(c);
+      return Error{"classes", ": unknown class id " + std::to_string(c)};
   if (pose_list.empty() &&
       (images_per_class < 1 || images_per_class > 10000000))
-    return "--images_per_class: must be >= 1, got " +
-           std::to_string(images_per_class);
+    return Error{"images_per_class",
+                 ": must be >= 1, got " + std::to_string(images_per_class)};
   if (!ValidName(split))
-    return "--split: must be letters, digits, '_' or '-', got \"" + split +
-           "\"";
+    return Error{"split", ": must be letters, digits, '_' or '-', got \"" +
+                              split + "\""};
   if (!ValidName(source))
-    return "--source: must be letters, digits, '_' or '-', got \"" + source +
-           "\"";
+    return Error{"source", ": must be letters, digits, '_' or '-', got \"" +
+                               source + "\""};
   if (cad_per_class < 1 || cad_per_class > 99)
-    return "--cad_per_class: must be in [1, 99], got " +
-           std::to_string(cad_per_class);
+    return Error{"cad_per_class",
+                 ": must be in [1, 99], got " + std::to_string(cad_per_class)};
   if (image_format != "jpg" && image_format != "png")
-    return "--image_format: must be jpg or png, got \"" + image_format + "\"";
+    return Error{"image_format",
+                 ": must be jpg or png, got \"" + image_format + "\""};
   if (jpeg_quality < 1 || jpeg_quality > 100)
-    return "--jpeg_quality: must be in [1, 100]";
-  const std::string synth_error = synth.Check();
-  if (!synth_error.empty()) return synth_error;
-  return "";
+    return Error{"jpeg_quality", ": must be in [1, 100]"};
+  // The synthesizer's checks name its own settings ("supersample must be
+  // ...").
+  return Error{"", synth.Check()};
 }
 
 bool PlanRenderJobs(const RenderDatasetOptions& o, std::vector<RenderJob>* jobs,
@@ -181,11 +183,7 @@ bool RenderDataset(const RenderDatasetOptions& o, RenderDatasetStats* stats,
                    std::string* error) {
   const auto start = std::chrono::steady_clock::now();
   *stats = RenderDatasetStats();
-  const std::string check = o.Check();
-  if (!check.empty()) {
-    *error = check;
-    return false;
-  }
+  if (!util::OptionsValid(o.Check(), error)) return false;
   std::vector<RenderJob> jobs;
   if (!PlanRenderJobs(o, &jobs, error)) return false;
   BackgroundSource backgrounds;
@@ -255,8 +253,7 @@ bool RenderDataset(const RenderDatasetOptions& o, RenderDatasetStats* stats,
     record.objects.push_back(sample.object);
     data::Viewpoint& viewpoint = *record.objects.back().viewpoint;
     viewpoint.azimuth = viewpoint.azimuth_coarse = job.label_pose.azimuth;
-    viewpoint.elevation = viewpoint.elevation_coarse =
-        job.label_pose.elevation;
+    viewpoint.elevation = viewpoint.elevation_coarse = job.label_pose.elevation;
     viewpoint.theta = job.label_pose.theta;
     std::string local_error;
     // The annotation is written last: its presence means the sample is

@@ -26,6 +26,7 @@
 
 #include "src/render/synthesizer.h"
 #include "src/render/viewpoint_sampler.h"
+#include "src/util/option_error.h"
 
 namespace posereg::render {
 
@@ -49,7 +50,9 @@ struct RenderDatasetOptions {
   bool show_progress = true;
   SynthOptions synth;
 
-  std::string Check() const;  // empty when valid
+  // Names the offending field, e.g. {"jpeg_quality", ": must be in [1,
+  // 100]"}.
+  util::OptionError Check() const;
 };
 
 struct RenderDatasetStats {

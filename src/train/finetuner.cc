@@ -192,50 +192,55 @@ const std::vector<std::string>& FinetuneOptions::NonResultFields() {
   return fields;
 }
 
-bool FinetuneOptions::Check(std::string* error) const {
-  auto fail = [&](const std::string& m) {
-    *error = m;
-    return false;
-  };
-  if (dataset.empty()) return fail("--dataset is required");
+util::OptionError FinetuneOptions::Check() const {
+  using Error = util::OptionError;
+  if (dataset.empty()) return Error{"dataset", " is required"};
   if (model.empty())
-    return fail(
-        "--model is required (the feature model the heads were fitted on)");
-  if (heads.empty()) return fail("--heads is required (from posereg fit)");
-  if (out_dir.empty()) return fail("--out is required (output directory)");
+    return Error{"model",
+                 " is required (the feature model the heads were fitted on)"};
+  if (heads.empty()) return Error{"heads", " is required (from posereg fit)"};
+  if (out_dir.empty())
+    return Error{"out_dir", " is required (output directory)"};
   data::SampleFilter f;
   if (!data::SampleFilterByName(filter, &f)) {
-    return fail("--filter: unknown value '" + filter +
-                "' (viewpoint, paper, vk)");
+    return Error{"filter",
+                 ": unknown value '" + filter + "' (viewpoint, paper, vk)"};
   }
   if (epochs < 1)
-    return fail("--epochs must be >= 1, got " + std::to_string(epochs));
+    return Error{"epochs", " must be >= 1, got " + std::to_string(epochs)};
   if (batch_size < 2)
-    return fail("--batch_size must be >= 2 (BatchNorm), got " +
-                std::to_string(batch_size));
+    return Error{"batch_size", " must be >= 2 (BatchNorm), got " +
+                                   std::to_string(batch_size)};
   if (optimizer != "sgd" && optimizer != "adam") {
-    return fail("--optimizer: unknown value '" + optimizer + "' (sgd, adam)");
+    return Error{"optimizer",
+                 ": unknown value '" + optimizer + "' (sgd, adam)"};
   }
-  if (!(learning_rate > 0)) return fail("--learning_rate must be positive");
-  if (!(feature_lr_scale >= 0)) return fail("--feature_lr_scale must be >= 0");
-  if (!(context_padding >= 0)) return fail("--context_padding must be >= 0");
+  if (!(learning_rate > 0)) return Error{"learning_rate", " must be positive"};
+  if (!(feature_lr_scale >= 0))
+    return Error{"feature_lr_scale", " must be >= 0"};
+  if (!(context_padding >= 0)) return Error{"context_padding", " must be >= 0"};
   if (!(box_shift >= 0 && box_shift <= 0.5))
-    return fail("--box_shift must be in [0, 0.5], got " +
-                std::to_string(box_shift));
+    return Error{"box_shift",
+                 " must be in [0, 0.5], got " + std::to_string(box_shift)};
   if (!(box_scale >= 0 && box_scale <= 1))
-    return fail("--box_scale must be in [0, 1], got " +
-                std::to_string(box_scale));
-  if (max_objects < 0 || max_epochs_this_run < 0)
-    return fail("limits must be >= 0");
-  network::LearningRateSchedule s;
-  return network::LearningRateSchedule::Parse(schedule, learning_rate, &s,
-                                              error);
+    return Error{"box_scale",
+                 " must be in [0, 1], got " + std::to_string(box_scale)};
+  if (max_objects < 0) return Error{"max_objects", " must be >= 0"};
+  if (max_epochs_this_run < 0)
+    return Error{"max_epochs_this_run", " must be >= 0"};
+  network::LearningRateSchedule parsed_schedule;
+  std::string why;
+  if (!network::LearningRateSchedule::Parse(schedule, learning_rate,
+                                            &parsed_schedule, &why)) {
+    return Error{"schedule", ": " + why};
+  }
+  return Error{};
 }
 
 bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
               std::string* error) {
   *result = FinetuneResult();
-  if (!o.Check(error)) return false;
+  if (!util::OptionsValid(o.Check(), error)) return false;
   try {
     // Heads and the feature network cut at the heads' layer.
     HeadSet heads = LoadHeads(o.heads);
@@ -354,7 +359,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         return false;
       }
       if (val_samples.empty()) {
-        *error = o.dataset + ": --val_split=" + o.val_split +
+        *error = o.dataset + ": val_split=" + o.val_split +
                  ": no usable objects of the heads' classes";
         return false;
       }
@@ -682,7 +687,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           *error = "finetune: the training loss became " +
                    std::to_string(loss) + " in epoch " +
                    std::to_string(epoch + 1) +
-                   " (diverged: lower --learning_rate)";
+                   " (diverged: lower learning_rate)";
           return false;
         }
         model.Backward(grad_view);

@@ -48,6 +48,7 @@
 
 #include "cost_functions/pose_losses.h"
 #include "network/pose_model.h"
+#include "src/util/option_error.h"
 
 namespace posereg::train {
 
@@ -98,7 +99,8 @@ struct FinetuneOptions {
   std::string val_split;
   bool keep_best = true;
 
-  bool Check(std::string* error) const;
+  // Names the offending field, e.g. {"epochs", " must be >= 1, got 0"}.
+  util::OptionError Check() const;
   // Every field above but stop_requested, by its name (a new field goes
   // here too: the checkpoint's fingerprint is this JSON,
   // src/util/options_fingerprint.h).

@@ -590,9 +590,8 @@ void RunOutputLayerLm(FitContext& ctx) {
             hidden_dim, &ctx.train.data.targets[i]),
         robust.get(), W.data(), b.data());
   }
-  cost_functions::AddOutputLayerRidge(&problem, W.data(),
-                                      static_cast<int>(W.size()), n,
-                                      o.weight_decay);
+  cost_functions::AddOutputLayerRidge(
+      &problem, W.data(), static_cast<int>(W.size()), n, o.weight_decay);
   ceres::Solver::Options options;
   options.linear_solver_type = ceres::DENSE_NORMAL_CHOLESKY;
   options.max_num_iterations = o.lm_iterations;
@@ -735,56 +734,57 @@ bool ParseHiddenSizes(const std::string& text, std::vector<int>* sizes,
   return true;
 }
 
-bool FitOptions::Check(std::string* error) const {
-  auto fail = [&](const std::string& m) {
-    *error = m;
-    return false;
-  };
-  if (hidden.empty() && solver == Solver::kCeresLm) {
-    return fail("--solver=ceres_lm needs at least one hidden layer (--hidden)");
-  }
+util::OptionError FitOptions::Check() const {
+  using Error = util::OptionError;
+  if (hidden.empty() && solver == Solver::kCeresLm)
+    return Error{"hidden", ": solver ceres_lm needs at least one hidden layer"};
   for (int h : hidden) {
     if (h <= 0)
-      return fail("--hidden: sizes must be positive, got " + std::to_string(h));
+      return Error{"hidden",
+                   ": sizes must be positive, got " + std::to_string(h)};
   }
   if (!stage1 && !stage2)
-    return fail("both stages are disabled: nothing to train");
+    return Error{"", "both stages are disabled: nothing to train"};
   if (batch_size < 2)
-    return fail("--batch_size must be at least 2 (BatchNorm), got " +
-                std::to_string(batch_size));
-  if (!(learning_rate > 0)) return fail("--learning_rate must be positive");
+    return Error{"batch_size", " must be at least 2 (BatchNorm), got " +
+                                   std::to_string(batch_size)};
+  if (!(learning_rate > 0)) return Error{"learning_rate", " must be positive"};
   if (stage1_epochs < 0 || stage2_epochs < 0 || stage1_iterations < 0 ||
       stage2_iterations < 0) {
-    return fail("epochs and iterations must be >= 0");
+    return Error{"", "epochs and iterations must be >= 0"};
   }
-  if (chunk_size < 2) return fail("--chunk_size must be at least 2");
+  if (chunk_size < 2) return Error{"chunk_size", " must be at least 2"};
   ceres::LineSearchDirectionType direction;
   if (!ParseLineSearchDirection(line_search_direction, &direction)) {
-    return fail("--line_search: unknown direction '" + line_search_direction +
-                "' (lbfgs, bfgs, ncg, steepest)");
+    return Error{"line_search_direction", ": unknown direction '" +
+                                              line_search_direction +
+                                              "' (lbfgs, bfgs, ncg, steepest)"};
   }
-  network::LearningRateSchedule schedule;
-  if (!network::LearningRateSchedule::Parse(this->schedule, learning_rate,
-                                            &schedule, error)) {
-    return false;
+  network::LearningRateSchedule parsed_schedule;
+  std::string why;
+  if (!network::LearningRateSchedule::Parse(schedule, learning_rate,
+                                            &parsed_schedule, &why)) {
+    return Error{"schedule", ": " + why};
   }
-  if (log_every < 1) return fail("--log_every must be >= 1");
-  if (lbfgs_segment_iterations < 1) return fail("--lbfgs_segment must be >= 1");
+  if (log_every < 1) return Error{"log_every", " must be >= 1"};
+  if (lbfgs_segment_iterations < 1)
+    return Error{"lbfgs_segment_iterations", " must be >= 1"};
   if (interrupt_after_checkpoints < 0)
-    return fail("interrupt_after_checkpoints must be >= 0");
+    return Error{"interrupt_after_checkpoints", " must be >= 0"};
   if (!(weight_decay >= 0))
-    return fail("--weight_decay must be >= 0, got " +
-                std::to_string(weight_decay));
+    return Error{"weight_decay",
+                 " must be >= 0, got " + std::to_string(weight_decay)};
   for (double wd : weight_decay_candidates) {
     if (!(wd >= 0))
-      return fail("--weight_decay must be >= 0, got " + std::to_string(wd));
+      return Error{"weight_decay_candidates",
+                   " must be >= 0, got " + std::to_string(wd)};
   }
   if (patience < 0)
-    return fail("--patience must be >= 0, got " + std::to_string(patience));
+    return Error{"patience", " must be >= 0, got " + std::to_string(patience)};
   if (!(holdout_fraction >= 0 && holdout_fraction < 1))
-    return fail("--holdout_fraction must be in [0, 1), got " +
-                std::to_string(holdout_fraction));
-  return true;
+    return Error{"holdout_fraction",
+                 " must be in [0, 1), got " + std::to_string(holdout_fraction)};
+  return Error{};
 }
 
 nlohmann::json FitOptions::ToJson() const {
@@ -1028,7 +1028,7 @@ HeadFitResult FitHead(
   result.wall_seconds = ctx.Elapsed();
   result.final_train_cost = ctx.last_cost;
   result.gradient_evaluations = ctx.gradient_evaluations;
-  result.stop_reason = ctx.OutOfTime()      ? "time limit"
+  result.stop_reason = ctx.OutOfTime()     ? "time limit"
                        : ctx.stage_stopped ? "early stop (patience)"
                                            : "finished";
   if (val && val->data.num_samples > 0) {
@@ -1227,8 +1227,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
       IterationRecord row;
       row.class_name = name;
       row.solver = SolverName(options.solver);
-      row.stage = "selected:weight_decay=" +
-                  util::StrFormat("%g", r.weight_decay);
+      row.stage =
+          "selected:weight_decay=" + util::StrFormat("%g", r.weight_decay);
       row.iteration = r.selected_iteration;
       row.wall_seconds = r.wall_seconds;
       row.train_cost = r.final_train_cost;

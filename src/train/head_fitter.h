@@ -26,6 +26,7 @@
 #include "network/network.h"
 #include "src/eval/metrics.h"
 #include "src/features/feature_cache.h"
+#include "src/util/option_error.h"
 
 namespace posereg::train {
 
@@ -115,7 +116,9 @@ struct FitOptions {
   int log_every = 1;            // iterations / epochs between log rows
   double max_wall_seconds = 0;  // 0: unlimited (per head)
 
-  bool Check(std::string* error) const;
+  // Names the offending field, e.g. {"batch_size", " must be at least 2
+  // (BatchNorm), got 1"}.
+  util::OptionError Check() const;
   // Every field above, by its name (a new field goes here too: the
   // checkpoints' fingerprint is this JSON, src/util/options_fingerprint.h).
   nlohmann::json ToJson() const;

@@ -283,7 +283,7 @@ class TrainingLoop {
     if (!std::isfinite(loss)) {
       *error = "training diverged at step " + std::to_string(step + 1) +
                " (loss " + std::to_string(loss) +
-               "); lower --learning_rate (now " +
+               "); lower learning_rate (now " +
                std::to_string(o_.learning_rate) + ")";
       return false;
     }
@@ -509,99 +509,103 @@ const std::vector<std::string>& PretrainOptions::NonResultFields() {
   return fields;
 }
 
-bool PretrainOptions::Check(std::string* error) const {
-  auto fail = [error](const std::string& message) {
-    *error = message;
-    return false;
-  };
+util::OptionError PretrainOptions::Check() const {
+  using Error = util::OptionError;
   auto in_unit = [](double v) { return std::isfinite(v) && v >= 0 && v <= 1; };
-  if (architecture.empty()) return fail("architecture: no file given");
-  if (out.empty()) return fail("out: no output model file given");
+  if (architecture.empty()) return Error{"architecture", ": no file given"};
+  if (out.empty()) return Error{"out", " is required (model file)"};
   if (view_bins < 1 || view_bins > 72)
-    return fail("view_bins must be in [1, 72], got " +
-                std::to_string(view_bins));
+    return Error{"view_bins",
+                 " must be in [1, 72], got " + std::to_string(view_bins)};
   if (elevation_bins < 1 || elevation_bins > 36)
-    return fail("elevation_bins must be in [1, 36], got " +
-                std::to_string(elevation_bins));
+    return Error{"elevation_bins",
+                 " must be in [1, 36], got " + std::to_string(elevation_bins)};
   if (theta_bins < 1 || theta_bins > 36)
-    return fail("theta_bins must be in [1, 36], got " +
-                std::to_string(theta_bins));
+    return Error{"theta_bins",
+                 " must be in [1, 36], got " + std::to_string(theta_bins)};
   if (cad_per_class < 1 || cad_per_class > 100)
-    return fail("cad_per_class must be in [1, 100], got " +
-                std::to_string(cad_per_class));
+    return Error{"cad_per_class",
+                 " must be in [1, 100], got " + std::to_string(cad_per_class)};
   if (render_size < 32 || render_size > 1024)
-    return fail("render_size must be in [32, 1024], got " +
-                std::to_string(render_size));
+    return Error{"render_size",
+                 " must be in [32, 1024], got " + std::to_string(render_size)};
   if (supersample < 1 || supersample > 4)
-    return fail("supersample must be in [1, 4], got " +
-                std::to_string(supersample));
+    return Error{"supersample",
+                 " must be in [1, 4], got " + std::to_string(supersample)};
   if (!in_unit(uniform_fraction))
-    return fail("uniform_fraction must be in [0, 1], got " +
-                std::to_string(uniform_fraction));
+    return Error{"uniform_fraction",
+                 " must be in [0, 1], got " + std::to_string(uniform_fraction)};
   if (!in_unit(occlusion_probability))
-    return fail("occlusion must be in [0, 1], got " +
-                std::to_string(occlusion_probability));
+    return Error{
+        "occlusion_probability",
+        " must be in [0, 1], got " + std::to_string(occlusion_probability)};
   if (!in_unit(truncation_probability))
-    return fail("truncation must be in [0, 1], got " +
-                std::to_string(truncation_probability));
+    return Error{
+        "truncation_probability",
+        " must be in [0, 1], got " + std::to_string(truncation_probability)};
   if (!in_unit(flip_probability))
-    return fail("flip_probability must be in [0, 1], got " +
-                std::to_string(flip_probability));
+    return Error{"flip_probability",
+                 " must be in [0, 1], got " + std::to_string(flip_probability)};
   if (!(std::isfinite(context_padding) && context_padding >= 0 &&
         context_padding <= 1))
-    return fail("context_padding must be in [0, 1], got " +
-                std::to_string(context_padding));
+    return Error{"context_padding",
+                 " must be in [0, 1], got " + std::to_string(context_padding)};
   if (!(std::isfinite(box_shift) && box_shift >= 0 && box_shift <= 0.5))
-    return fail("box_shift must be in [0, 0.5], got " +
-                std::to_string(box_shift));
+    return Error{"box_shift",
+                 " must be in [0, 0.5], got " + std::to_string(box_shift)};
   if (!(std::isfinite(box_scale) && box_scale >= 0 && box_scale <= 1))
-    return fail("box_scale must be in [0, 1], got " +
-                std::to_string(box_scale));
+    return Error{"box_scale",
+                 " must be in [0, 1], got " + std::to_string(box_scale)};
   if (render_threads < 1 || render_threads > 64)
-    return fail("render_threads must be in [1, 64], got " +
-                std::to_string(render_threads));
+    return Error{"render_threads",
+                 " must be in [1, 64], got " + std::to_string(render_threads)};
   if (epochs < 1)
-    return fail("epochs must be >= 1, got " + std::to_string(epochs));
+    return Error{"epochs", " must be >= 1, got " + std::to_string(epochs)};
   if (batch_size < 1 || batch_size > 4096)
-    return fail("batch_size must be in [1, 4096], got " +
-                std::to_string(batch_size));
+    return Error{"batch_size",
+                 " must be in [1, 4096], got " + std::to_string(batch_size)};
   if (images_per_epoch < batch_size || images_per_epoch % batch_size != 0)
-    return fail("images_per_epoch must be a positive multiple of batch_size (" +
-                std::to_string(batch_size) + "), got " +
-                std::to_string(images_per_epoch));
+    return Error{"images_per_epoch",
+                 " must be a positive multiple of batch_size (" +
+                     std::to_string(batch_size) + "), got " +
+                     std::to_string(images_per_epoch)};
   if (val_images < kPretrainCategories)
-    return fail("val_images must be >= 12 (one per category), got " +
-                std::to_string(val_images));
+    return Error{"val_images", " must be >= 12 (one per category), got " +
+                                   std::to_string(val_images)};
   if (optimizer != "sgd" && optimizer != "adam")
-    return fail("optimizer must be sgd or adam, got '" + optimizer + "'");
+    return Error{"optimizer", " must be sgd or adam, got '" + optimizer + "'"};
   if (!(std::isfinite(learning_rate) && learning_rate > 0 &&
         learning_rate < 10))
-    return fail("learning_rate must be in (0, 10), got " +
-                std::to_string(learning_rate));
+    return Error{"learning_rate",
+                 " must be in (0, 10), got " + std::to_string(learning_rate)};
   network::LearningRateSchedule parsed;
   std::string schedule_error;
   if (!network::LearningRateSchedule::Parse(schedule, learning_rate, &parsed,
                                             &schedule_error))
-    return fail("schedule: " + schedule_error);
+    return Error{"schedule", ": " + schedule_error};
   if (!(std::isfinite(dropout) && dropout < 1))
-    return fail("dropout must be < 1 (negative: the architecture's), got " +
-                std::to_string(dropout));
+    return Error{"dropout",
+                 " must be < 1 (negative: the architecture's), got " +
+                     std::to_string(dropout)};
   if (warmup_steps < 0)
-    return fail("warmup_steps must be >= 0, got " +
-                std::to_string(warmup_steps));
+    return Error{"warmup_steps",
+                 " must be >= 0, got " + std::to_string(warmup_steps)};
   if (!(std::isfinite(momentum) && momentum >= 0 && momentum < 1))
-    return fail("momentum must be in [0, 1), got " + std::to_string(momentum));
+    return Error{"momentum",
+                 " must be in [0, 1), got " + std::to_string(momentum)};
   if (!(std::isfinite(weight_decay) && weight_decay >= 0 && weight_decay < 1))
-    return fail("weight_decay must be in [0, 1), got " +
-                std::to_string(weight_decay));
+    return Error{"weight_decay",
+                 " must be in [0, 1), got " + std::to_string(weight_decay)};
   if (checkpoint_every < 1)
-    return fail("checkpoint_every must be >= 1, got " +
-                std::to_string(checkpoint_every));
+    return Error{"checkpoint_every",
+                 " must be >= 1, got " + std::to_string(checkpoint_every)};
   if (log_every < 1)
-    return fail("log_every must be >= 1, got " + std::to_string(log_every));
+    return Error{"log_every",
+                 " must be >= 1, got " + std::to_string(log_every)};
   if (max_steps < 0)
-    return fail("max_steps must be >= 0, got " + std::to_string(max_steps));
-  return true;
+    return Error{"max_steps",
+                 " must be >= 0, got " + std::to_string(max_steps)};
+  return Error{};
 }
 
 bool PretrainArchitecture(const PretrainOptions& options,
@@ -642,7 +646,7 @@ bool Pretrain(const PretrainOptions& options_in, PretrainResult* result,
   const auto run_start = Clock::now();
   PretrainOptions o = options_in;
   o.ResolvePaths();
-  if (!o.Check(error)) return false;
+  if (!util::OptionsValid(o.Check(), error)) return false;
   network::ArchitectureSpec spec;
   if (!PretrainArchitecture(o, &spec, error)) return false;
   const int side = spec.input_shape[1];

@@ -46,6 +46,7 @@
 #include "network/model_file.h"
 #include "network/network.h"
 #include "src/train/pretrain_target.h"
+#include "src/util/option_error.h"
 
 namespace posereg::train {
 
@@ -116,8 +117,9 @@ struct PretrainOptions {
 
   // Fills the defaulted paths from `out`.
   void ResolvePaths();
-  // One line naming the option and value; false when invalid.
-  bool Check(std::string* error) const;
+  // Names the offending field and its value, e.g. {"epochs", " must be >= 1,
+  // got 0"}.
+  util::OptionError Check() const;
   // Every field but stop_requested, by its name (a new field goes here too:
   // the checkpoint's fingerprint is this JSON, src/util/options_fingerprint.h).
   nlohmann::json ToJson() const;

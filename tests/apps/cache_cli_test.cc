@@ -432,7 +432,8 @@ TEST_F(CacheCliTest, BadInputIsOneClearLineAndLeavesNoCache) {
       {Common() + " --layer=fc9",
        "--layer=fc9 is not a layer of network 'vggm_small' (layers: conv1"},
       {Common() + " --crop_size=128",
-       "model input is 96x96, --crop_size=128 does not match"},
+       "--crop_size=128 does not match the input of " + *root_ +
+           "/model.h5 (96x96)"},
       {Common() + " --augment=rotate",
        "--augment='rotate' is not one of none, flip, pose_jitter"},
       {Common() + " --augment=pose_jitter --jitter=tilt=3:1:1",

@@ -145,17 +145,21 @@ TEST_F(CompareCliTest, BadFlagsAreOneClearError) {
   EXPECT_THAT(out, HasSubstr("may not set --solver="));
   // --fit_args are checked as fit's flags before any fit runs; a quoted
   // value may hold spaces.
-  EXPECT_EQ(RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" +
-                           dir_ + "/val.h5 --fit_args='--stage2_epochs=2 "
-                           "--no_such_fit_flag=1' --out=" + dir_ + "/x",
-                       &out),
-            1);
+  EXPECT_EQ(
+      RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
+                     "/val.h5 --fit_args='--stage2_epochs=2 "
+                     "--no_such_fit_flag=1' --out=" +
+                     dir_ + "/x",
+                 &out),
+      1);
   EXPECT_THAT(out, HasSubstr("--fit_args: unknown flag --no_such_fit_flag"));
-  EXPECT_EQ(RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" +
-                           dir_ + "/val.h5 --fit_args=\"--schedule='a b\" "
-                           "--out=" + dir_ + "/x",
-                       &out),
-            1);
+  EXPECT_EQ(
+      RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
+                     "/val.h5 --fit_args=\"--schedule='a b\" "
+                     "--out=" +
+                     dir_ + "/x",
+                 &out),
+      1);
   EXPECT_THAT(out, HasSubstr("--fit_args: "));
   EXPECT_THAT(out, HasSubstr("unclosed '"));
   // Dense BFGS is skipped on a head above the limit, and the run still

@@ -188,7 +188,8 @@ TEST_F(FinetuneRunTest, BadOptionsAreOneClearError) {
   FinetuneOptions o = Options(dir_ + "/ft_bad");
   o.optimizer = "rmsprop";
   EXPECT_FALSE(Finetune(o, &result, &error));
-  EXPECT_NE(error.find("--optimizer"), std::string::npos) << error;
+  EXPECT_NE(error.find("optimizer: unknown value 'rmsprop'"), std::string::npos)
+      << error;
   o = Options(dir_ + "/ft_bad");
   o.box_shift = 0.6;
   EXPECT_FALSE(Finetune(o, &result, &error));
@@ -204,6 +205,23 @@ TEST_F(FinetuneRunTest, BadOptionsAreOneClearError) {
   EXPECT_FALSE(Finetune(o, &result, &error));
   EXPECT_NE(error.find("pascal_val"), std::string::npos) << error;
   EXPECT_FALSE(util::FileExists(dir_ + "/ft_bad/heads.h5"));
+}
+
+// The library's check names FinetuneOptions' fields (epochs, optimizer);
+// the command names its flags, which carry a finetune_ prefix. The options
+// are refused before any file is read.
+TEST(FinetuneCliTest, BadOptionsNameTheFlag) {
+  const std::string common =
+      "finetune --dataset=none --model=none.h5 --heads=none.h5 --out=none ";
+  std::string output;
+  EXPECT_EQ(test_util::RunPosereg(common + "--finetune_epochs=0", &output), 1);
+  EXPECT_THAT(output,
+              HasSubstr("finetune: --finetune_epochs must be >= 1, got 0"));
+  EXPECT_EQ(
+      test_util::RunPosereg(common + "--finetune_optimizer=rmsprop", &output),
+      1);
+  EXPECT_THAT(output, HasSubstr("finetune: --finetune_optimizer: unknown "
+                                "value 'rmsprop' (sgd, adam)"));
 }
 
 }  // namespace

@@ -127,6 +127,24 @@ TEST_F(FitEvalCliTest, BadInputGivesOneClearError) {
                        &out),
             0);
   EXPECT_THAT(out, HasSubstr("--hidden"));
+  // The library's check names its field (line_search_direction); fit names
+  // the flag that sets it.
+  EXPECT_EQ(RunCommand("fit --cache=" + dir_ +
+                           "/train.h5 --batch_size=1 "
+                           "--out=" +
+                           dir_ + "/h.h5",
+                       &out),
+            1);
+  EXPECT_THAT(out,
+              HasSubstr("fit: --batch_size must be at least 2 (BatchNorm), "
+                        "got 1"));
+  EXPECT_EQ(RunCommand("fit --cache=" + dir_ +
+                           "/train.h5 --line_search=nope "
+                           "--out=" +
+                           dir_ + "/h.h5",
+                       &out),
+            1);
+  EXPECT_THAT(out, HasSubstr("fit: --line_search: unknown direction 'nope'"));
   // A validation cache with another feature dimension.
   features::SyntheticCacheOptions o;
   o.class_names = {"car", "chair"};

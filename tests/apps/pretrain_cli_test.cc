@@ -52,6 +52,9 @@ TEST_F(PretrainCliTest, CliRejectsBadFlags) {
       {"pretrain --arch=" + dir_ + "/none.json" + out, 1,
        "--arch: file '" + dir_ + "/none.json' not found"},
       {"pretrain --learning_rate=abc" + out, 1, "learning_rate"},
+      // The library names the field occlusion_probability; the CLI its flag.
+      {"pretrain --occlusion=2" + out, 1,
+       "pretrain: --occlusion must be in [0, 1], got 2"},
       {"pretrain --solver=adam" + out, 2, "unknown flag --solver"},
   };
   for (const Case& c : cases) {

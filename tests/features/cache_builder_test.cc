@@ -39,6 +39,7 @@ namespace {
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kDeg = kPi / 180.0;
@@ -764,17 +765,20 @@ TEST_F(CacheBuilderTest, BadModelOrLayerIsAClearErrorAndWritesNothing) {
                           const std::string& text) {
     EXPECT_FALSE(BuildFeatureCache(options, &report, &error)) << text;
     EXPECT_THAT(error, HasSubstr(text));
+    // The library names its fields, never the command line's flags.
+    EXPECT_THAT(error, Not(HasSubstr("--")));
     EXPECT_FALSE(util::FileExists(options.out));
     EXPECT_FALSE(util::FileExists(options.out + ".partial"));
   };
   o.layer = "fc9";
   expect_error(o,
-               "--layer=fc9 is not a layer of network 'vggm_small' (layers: "
+               "layer=fc9 is not a layer of network 'vggm_small' (layers: "
                "conv1, relu1");
   expect_error(o, "pool5, fc6, relu6, drop6, fc7");
   o = Options(dir_ + "/x.h5");
   o.crop_size = 128;
-  expect_error(o, "model input is 96x96, --crop_size=128 does not match");
+  expect_error(
+      o, "crop_size=128 does not match the input of " + o.model + " (96x96)");
 
   const std::string arch =
       std::string(POSEREG_SOURCE_DIR) + "/data/arch/vggm_small.json";
@@ -820,10 +824,10 @@ TEST_F(CacheBuilderTest, BadModelOrLayerIsAClearErrorAndWritesNothing) {
   o = Options(dir_ + "/x.h5");
   o.shard_index = 3;
   o.num_shards = 3;
-  expect_error(o, "--shard_index=3 must be in [0, 3)");
+  expect_error(o, "shard_index=3 must be in [0, 3)");
   o.shard_index = 0;
   o.num_shards = 20;  // 9 objects
-  expect_error(o, "--shard_index=0 of 20 has no objects (the split has 9)");
+  expect_error(o, "shard_index=0 of 20 has no objects (the split has 9)");
   o = Options(dir_ + "/x.h5");
   o.sampling.mode = AugmentMode::kPoseJitter;
   o.sampling.jitter.tilt = {4, -4, 1};

@@ -174,8 +174,9 @@ TEST(ViewpointSampler, SymmetricObjectsGetTheAnnotatorsCanonicalAzimuth) {
     // A table turned by half a turn looks the same: the label is the one of
     // the two azimuths in [-90, 90) (written in [0, 360)).
     const PoseDegrees table = AnnotatedPose(7, rendered);
-    const double expected =
-        azimuth >= 90 && azimuth < 270 ? std::fmod(azimuth + 180, 360) : azimuth;
+    const double expected = azimuth >= 90 && azimuth < 270
+                                ? std::fmod(azimuth + 180, 360)
+                                : azimuth;
     EXPECT_NEAR(table.azimuth, expected, 1e-12) << azimuth;
     EXPECT_TRUE(table.azimuth < 90 || table.azimuth >= 270) << azimuth;
     EXPECT_EQ(table.elevation, 12);

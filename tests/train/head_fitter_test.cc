@@ -245,8 +245,7 @@ TEST(HoldoutSplitTest, NeverSeparatesTheRowsOfOneSourceObject) {
     EXPECT_EQ(split.holdout_rows.size(), 48u);
     EXPECT_TRUE(
         std::is_sorted(split.train_rows.begin(), split.train_rows.end()));
-    EXPECT_NE(SplitBySource(cache, c, 0.2, 2).holdout_rows,
-              split.holdout_rows);
+    EXPECT_NE(SplitBySource(cache, c, 0.2, 2).holdout_rows, split.holdout_rows);
   }
   // One object cannot be split; two always keep one for training.
   features::FeatureCache one = cache;
@@ -287,9 +286,9 @@ TEST(SelectionTest, KeepsTheParametersOfTheLoggedBestIteration) {
     const ClassData held = GatherClass(val, 0);
     std::vector<IterationRecord> rows;
     auto head = MakeHead(o, 64, 5);
-    const HeadFitResult kept = FitHead(
-        o, "car", data, &held, head.get(),
-        [&](const IterationRecord& r) { rows.push_back(r); });
+    const HeadFitResult kept =
+        FitHead(o, "car", data, &held, head.get(),
+                [&](const IterationRecord& r) { rows.push_back(r); });
     ASSERT_GE(rows.size(), 3u);
     const IterationRecord selected = rows.back();
     rows.pop_back();
@@ -313,9 +312,9 @@ TEST(SelectionTest, KeepsTheParametersOfTheLoggedBestIteration) {
     no_selection.select_best = false;
     auto plain = MakeHead(no_selection, 64, 5);
     std::vector<IterationRecord> plain_rows;
-    const HeadFitResult final_head = FitHead(
-        no_selection, "car", data, &held, plain.get(),
-        [&](const IterationRecord& r) { plain_rows.push_back(r); });
+    const HeadFitResult final_head =
+        FitHead(no_selection, "car", data, &held, plain.get(),
+                [&](const IterationRecord& r) { plain_rows.push_back(r); });
     EXPECT_EQ(final_head.selection, "last iterate");
     EXPECT_EQ(plain_rows.back().stage, "selected:last");
     EXPECT_DOUBLE_EQ(final_head.val_mederr_deg, last.val_mederr_deg)
@@ -428,8 +427,7 @@ TEST(RegularisationTest, WeightDecayGridKeepsTheBestValidatedCandidate) {
         best = k;
     }
     EXPECT_EQ(results[c].weight_decay, grid[best]) << results[c].class_name;
-    EXPECT_DOUBLE_EQ(results[c].val_mederr_deg,
-                     single[best][c].val_mederr_deg);
+    EXPECT_DOUBLE_EQ(results[c].val_mederr_deg, single[best][c].val_mederr_deg);
     ExpectSameHead(*heads.heads[c], *single_heads[best].heads[c],
                    results[c].class_name);
     chosen.insert(results[c].weight_decay);
@@ -438,8 +436,8 @@ TEST(RegularisationTest, WeightDecayGridKeepsTheBestValidatedCandidate) {
   double spread = 0;
   for (size_t c = 0; c < results.size(); ++c) {
     for (size_t k = 0; k < grid.size(); ++k) {
-      spread = std::max(spread, single[k][c].val_mederr_deg -
-                                    results[c].val_mederr_deg);
+      spread = std::max(
+          spread, single[k][c].val_mederr_deg - results[c].val_mederr_deg);
     }
   }
   EXPECT_GT(spread, 0.1);

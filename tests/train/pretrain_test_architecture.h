@@ -4,7 +4,6 @@
 #define POSEREG_TESTS_TRAIN_PRETRAIN_TEST_ARCHITECTURE_H_
 
 #include <gtest/gtest.h>
-#include <unistd.h>
 
 #include <string>
 

@@ -267,16 +267,15 @@ TEST_F(PretrainerTest, OptionsAreChecked) {
   for (const Case& c : cases) {
     PretrainOptions o = Tiny("checked");
     c.change(&o);
-    std::string error;
-    EXPECT_FALSE(o.Check(&error)) << c.expected;
+    std::string error = o.Check().Message();
     EXPECT_NE(error.find(c.expected), std::string::npos)
         << "got '" << error << "', expected '" << c.expected << "'";
     PretrainResult result;
     EXPECT_FALSE(Pretrain(o, &result, &error));
   }
   PretrainOptions ok = Tiny("checked");
+  EXPECT_TRUE(ok.Check().ok()) << ok.Check().Message();
   std::string error;
-  EXPECT_TRUE(ok.Check(&error)) << error;
 
   // An architecture without a classifier at the end.
   std::string text = test_util::kTinyPretrainArchitecture;
