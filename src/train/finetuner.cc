@@ -794,6 +794,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     description.feature_layer = heads.feature_layer;
     description.feature_model = result->model_path;
     description.feature_dim = heads.feature_dim;
+    // The settings the model's source names too.
+    description.options = nlohmann::json::parse(fingerprint);
     SaveHeads(result->heads_path, description, head_pointers);
     result->finished = true;
     return true;

@@ -1109,6 +1109,7 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
   heads->feature_layer = train.metadata.layer;
   heads->feature_model = train.metadata.model;
   heads->feature_dim = train.metadata.feature_dim;
+  heads->options = util::ResultFingerprint(options);
   heads->heads.clear();
   heads->heads.resize(train.metadata.class_names.size());
   if (!options.checkpoint_dir.empty()) {
@@ -1290,6 +1291,8 @@ void SaveHeads(const std::string& path, const HeadSet& description,
     file.SetAttribute("/", "feature_layer", heads.feature_layer);
     file.SetAttribute("/", "feature_model", heads.feature_model);
     file.SetAttribute("/", "feature_dim", heads.feature_dim);
+    if (!heads.options.is_null())
+      file.SetAttribute("/", "options", heads.options.dump());
     file.WriteStrings("/class_names", heads.class_names);
     for (size_t c = 0; c < heads.class_names.size(); ++c) {
       if (head_networks[c]) {
@@ -1321,6 +1324,13 @@ HeadSet LoadHeads(const std::string& path) {
     heads.feature_layer = file.GetStringAttribute("/", "feature_layer");
     heads.feature_model = file.GetStringAttribute("/", "feature_model");
     heads.feature_dim = file.GetIntAttribute("/", "feature_dim");
+    if (file.HasAttribute("/", "options")) {
+      heads.options =
+          nlohmann::json::parse(file.GetStringAttribute("/", "options"),
+                                nullptr, /*allow_exceptions=*/false);
+      if (heads.options.is_discarded())
+        throw std::runtime_error(path + ": attribute options is not JSON");
+    }
     heads.class_names = file.ReadStrings("/class_names");
     heads.heads.resize(heads.class_names.size());
     for (size_t c = 0; c < heads.class_names.size(); ++c) {

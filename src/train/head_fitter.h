@@ -169,6 +169,12 @@ struct HeadSet {
   std::string feature_layer;
   std::string feature_model;
   int64_t feature_dim = 0;
+  // The settings of the job that made the heads: the ResultFingerprint
+  // (src/util/options_fingerprint.h) of its FitOptions (posereg fit) or
+  // FinetuneOptions (posereg finetune, with the number of training crops,
+  // as its model's source says), as caches keep theirs; null when unknown
+  // (files written before it was recorded).
+  nlohmann::json options;
 };
 
 // A class's rows as contiguous buffers (features, targets). When the
@@ -229,6 +235,7 @@ std::unique_ptr<network::Network> MakeHead(const FitOptions& options,
 
 // The whole `posereg fit`: every class of the training cache, with log CSV,
 // per-class checkpoints (resume skips finished classes) and validation.
+// heads->options records the options' ResultFingerprint.
 std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
                                        const features::FeatureCache& train,
                                        const features::FeatureCache* val,
@@ -236,7 +243,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
 
 // Heads file (HDF5): /heads/<class>/ holds each head's network;
 // attributes format = "posereg.heads", version, representation, feature_layer,
-// feature_model, feature_dim; /class_names.
+// feature_model, feature_dim, and options (HeadSet::options as JSON text,
+// when known); /class_names.
 void SaveHeads(const std::string& path, const HeadSet& heads);
 // The same with the networks given apart (e.g. owned by a PoseModel): the
 // description's fields and class names, head_networks[c] for class c (null:

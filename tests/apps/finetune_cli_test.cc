@@ -147,6 +147,14 @@ TEST_F(FinetuneRunTest, LowersTheTrainingLossAndResumesExactly) {
   EXPECT_EQ(resumed.final_loss, straight.final_loss);
   EXPECT_EQ(CountDifferentParameters(straight.heads_path, resumed.heads_path),
             0);
+  // The fine-tuned heads record the settings (the checkpoint's fingerprint,
+  // which a resumed run shares).
+  const HeadSet a = LoadHeads(straight.heads_path),
+                b = LoadHeads(resumed.heads_path);
+  EXPECT_EQ(a.options.value("epochs", -1), Options(dir_).epochs);
+  EXPECT_EQ(a.options.value("samples", -1), 48);
+  EXPECT_FALSE(a.options.contains("out_dir"));
+  EXPECT_EQ(a.options, b.options);
 }
 
 // Box jitter re-cuts every training crop each epoch: the heads differ from

@@ -78,6 +78,14 @@ TEST_F(FitEvalCliTest, FitThenEvalHeadsReportsLowErrorAndWritesTables) {
   // far better. Also the eval result must agree with the library's own
   // prediction on the same heads.
   train::HeadSet heads = train::LoadHeads(dir_ + "/heads.h5");
+  // The heads file records the fit's settings (attribute options: the
+  // result-changing fields of FitOptions::ToJson()), not where its log went.
+  ASSERT_TRUE(heads.options.is_object()) << heads.options.dump();
+  EXPECT_EQ(heads.options.value("stage2_iterations", -1), 150);
+  EXPECT_EQ(heads.options.value("solver", ""), "ceres_lbfgs");
+  EXPECT_EQ(heads.options.value("hidden", std::vector<int>()),
+            std::vector<int>({64, 32}));
+  EXPECT_FALSE(heads.options.contains("log_csv"));
   const features::FeatureCache test =
       features::ReadFeatureCache(dir_ + "/test.h5");
   for (int32_t c = 0; c < 2; ++c) {

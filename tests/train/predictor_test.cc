@@ -296,6 +296,9 @@ TEST_F(PredictorTest, CropSettingsFromTheCacheReproduceItsFeatures) {
   auto wrong = MakePredictor(Heads());
   ASSERT_TRUE(wrong);
   HeadSet heads = LoadHeads(Heads());
+  // Written without settings (as files from before they were recorded):
+  // they load, with none.
+  EXPECT_TRUE(heads.options.is_null());
   const features::FeatureCache cache =
       features::ReadFeatureCache(PaddedCache());
   const auto objects = Objects();
