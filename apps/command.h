@@ -79,6 +79,16 @@ std::string ConversionError(const Command& command,
 // commands to report bad input in one line.
 int Fail(const std::string& message);
 
+// ParseCommandOptions, then the options' Check(): 0 when they can run, else
+// Fail("<command>: " + its error line) (exit code 1).
+template <typename Options>
+int ParseAndCheckCommandOptions(const std::string& command_name, int argc,
+                                char** argv, Options* options) {
+  ParseCommandOptions(command_name, argc, argv, options);
+  const std::string error = options->Check();
+  return error.empty() ? 0 : Fail(command_name + ": " + error);
+}
+
 std::string CommandList();
 
 }  // namespace posereg::apps

@@ -313,9 +313,9 @@ bool DrawCurves(const std::vector<train::SolverSummary>& summaries,
 
 int RunCompare(int argc, char** argv) {
   CompareCommandOptions options;
-  ParseCommandOptions("compare", argc, argv, &options);
-  if (const std::string problem = options.Check(); !problem.empty())
-    return Fail("compare: " + problem);
+  if (const int status =
+          ParseAndCheckCommandOptions("compare", argc, argv, &options))
+    return status;
   CompareSetup setup;
   CheckCompareFlags(options, &setup);  // checked: fills setup
   try {

@@ -119,9 +119,8 @@ std::string DemoCommandOptions::Check() const {
 
 int RunDemo(int argc, char** argv) {
   DemoCommandOptions demo;
-  ParseCommandOptions("demo", argc, argv, &demo);
-  if (const std::string error = demo.Check(); !error.empty())
-    return Fail("demo: " + error);
+  if (const int status = ParseAndCheckCommandOptions("demo", argc, argv, &demo))
+    return status;
   const Clock::time_point start = Clock::now();
   const std::string out = demo.out.empty() ? "posereg_demo" : demo.out;
   const std::string model = demo.model.empty() ? DefaultModel() : demo.model;

@@ -258,9 +258,8 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
 
 int RunEval(int argc, char** argv) {
   EvalCommandOptions cmd;
-  ParseCommandOptions("eval", argc, argv, &cmd);
-  if (const std::string error = cmd.Check(); !error.empty())
-    return Fail("eval: " + error);
+  if (const int status = ParseAndCheckCommandOptions("eval", argc, argv, &cmd))
+    return status;
   if (!cmd.heads.empty()) return RunEvalHeads(cmd);
   const EvalOptions options = EvalOptions::FromFlags(cmd);
 

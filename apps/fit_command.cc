@@ -202,9 +202,9 @@ namespace {
 
 int RunFit(int argc, char** argv) {
   FitCommandOptions options;
-  ParseCommandOptions("fit", argc, argv, &options);
-  if (const std::string error = options.Check(); !error.empty())
-    return Fail("fit: " + error);
+  if (const int status =
+          ParseAndCheckCommandOptions("fit", argc, argv, &options))
+    return status;
   const train::FitOptions o = options.Resolved();
   const std::string& cache = options.cache;
   const std::string& val_cache = options.val_cache;

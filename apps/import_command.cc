@@ -109,9 +109,9 @@ std::string ImportCommandOptions::Check() const {
 
 int RunImport(int argc, char** argv) {
   ImportCommandOptions cmd;
-  ParseCommandOptions("import", argc, argv, &cmd);
-  if (const std::string error = cmd.Check(); !error.empty())
-    return Fail("import: " + error);
+  if (const int status =
+          ParseAndCheckCommandOptions("import", argc, argv, &cmd))
+    return status;
   const bool caffe = !cmd.caffe_prototxt.empty();
   network::ImportOptions options;
   ParseMatch(cmd.match, &options.match);

@@ -221,9 +221,9 @@ std::string PredictCommandOptions::Check() const {
 
 int RunPredict(int argc, char** argv) {
   PredictCommandOptions cmd;
-  ParseCommandOptions("predict", argc, argv, &cmd);
-  if (const std::string error = cmd.Check(); !error.empty())
-    return Fail("predict: " + error);
+  if (const int status =
+          ParseAndCheckCommandOptions("predict", argc, argv, &cmd))
+    return status;
   const bool flip_tta = cmd.tta == "flip";
   std::string error;
   augment::Box box;

@@ -224,13 +224,13 @@ std::string PretrainCommandOptions::Check() const {
 
 int RunPretrain(int argc, char** argv) {
   PretrainCommandOptions cmd;
-  ParseCommandOptions("pretrain", argc, argv, &cmd);
+  if (const int status =
+          ParseAndCheckCommandOptions("pretrain", argc, argv, &cmd))
+    return status;
   if (Common().threads < 0)
     return Fail("pretrain: --threads must be >= 0, got " +
                 std::to_string(Common().threads));
   if (Common().threads > 0) omp_set_num_threads(Common().threads);
-  if (const std::string error = cmd.Check(); !error.empty())
-    return Fail("pretrain: " + error);
   train::PretrainOptions o;
   std::string error;
   cmd.ToPretrainOptions(&o, &error);  // checked

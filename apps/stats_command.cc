@@ -126,8 +126,8 @@ std::string StatsCommandOptions::Check() const {
 
 int RunStats(int argc, char** argv) {
   StatsCommandOptions cmd;
-  ParseCommandOptions("stats", argc, argv, &cmd);
-  if (const std::string error = cmd.Check(); !error.empty()) return Fail(error);
+  if (const int status = ParseAndCheckCommandOptions("stats", argc, argv, &cmd))
+    return status;
   StatsRun options;
   std::string error;
   options.FromFlags(cmd, &error);  // checked

@@ -99,9 +99,9 @@ std::string SynthCacheCommandOptions::Check() const {
 
 int RunSynthCache(int argc, char** argv) {
   SynthCacheCommandOptions cmd;
-  ParseCommandOptions("synth-cache", argc, argv, &cmd);
-  if (const std::string error = cmd.Check(); !error.empty())
-    return Fail("synth-cache: " + error);
+  if (const int status =
+          ParseAndCheckCommandOptions("synth-cache", argc, argv, &cmd))
+    return status;
   features::SyntheticCacheOptions o;
   o.class_names = SplitNames(cmd.class_names);
   o.samples_per_class = cmd.samples_per_class;
