@@ -3,6 +3,7 @@
 #include <cmath>
 #include <utility>
 
+#include "src/eval/metrics.h"
 #include "src/render/procedural_cad.h"
 #include "src/render/random.h"
 #include "src/render/viewpoint_sampler.h"
@@ -12,8 +13,8 @@ namespace posereg::train {
 PretrainRenderer::PretrainRenderer(const PretrainOptions& options,
                                    int input_side)
     : options_(options), input_side_(input_side) {
-  std::vector<std::vector<render::Mesh>> cad(kPretrainCategories);
-  for (int c = 0; c < kPretrainCategories; ++c)
+  std::vector<std::vector<render::Mesh>> cad(eval::kNumCategories);
+  for (int c = 0; c < eval::kNumCategories; ++c)
     cad[c] = render::MakeCadSet(c, options.cad_per_class, options.cad_seed);
   render::SynthOptions synth;
   synth.width = synth.height = options.render_size;
@@ -37,7 +38,7 @@ int PretrainRenderer::Render(uint64_t seed, int balanced_class, bool augment,
                              cv::Mat* crop) const {
   render::Random rng(seed);
   const int class_id =
-      balanced_class >= 0 ? balanced_class : rng.Int(kPretrainCategories);
+      balanced_class >= 0 ? balanced_class : rng.Int(eval::kNumCategories);
   const render::SamplerKind kind = rng.Bernoulli(options_.uniform_fraction)
                                        ? render::SamplerKind::kUniform
                                        : render::SamplerKind::kReal;
@@ -95,7 +96,7 @@ void RenderHeldOut(const PretrainRenderer& renderer, uint64_t seed, int count,
   for (int i = 0; i < count; ++i) {
     (*labels)[i] = renderer.Render(
         PretrainSeed({seed, pretrain_stream::kVal, uint64_t(i)}),
-        i % kPretrainCategories, false, &(*crops)[i]);
+        i % eval::kNumCategories, false, &(*crops)[i]);
   }
 }
 

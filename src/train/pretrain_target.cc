@@ -6,6 +6,7 @@
 
 #include "network/kernels.h"
 #include "src/eval/detection_metrics.h"
+#include "src/eval/metrics.h"
 #include "src/train/pretrainer.h"
 
 namespace posereg::train {
@@ -30,9 +31,9 @@ int ArgMax(const float* row, int count) {
 struct ViewpointLayout {
   int azimuth_bins, elevation_bins, theta_bins;
   int angles() const { return azimuth_bins + elevation_bins + theta_bins; }
-  int width() const { return kPretrainCategories * (1 + angles()); }
+  int width() const { return eval::kNumCategories * (1 + angles()); }
   // First logit of category c's angle softmaxes.
-  int angle_offset(int c) const { return kPretrainCategories + c * angles(); }
+  int angle_offset(int c) const { return eval::kNumCategories + c * angles(); }
 };
 
 ViewpointLayout LayoutOf(const PretrainOptions& o) {
@@ -87,7 +88,7 @@ int PretrainClassesPerCategory(const PretrainOptions& options) {
 int PretrainNumClasses(const PretrainOptions& options) {
   if (options.target == PretrainTarget::kViewpoint)
     return LayoutOf(options).width();
-  return kPretrainCategories * PretrainClassesPerCategory(options);
+  return eval::kNumCategories * PretrainClassesPerCategory(options);
 }
 
 double PretrainChanceAccuracy(const PretrainOptions& options) {
@@ -100,7 +101,7 @@ double PretrainUniformLoss(const PretrainOptions& options) {
   if (options.target != PretrainTarget::kViewpoint)
     return std::log(double(PretrainNumClasses(options)));
   const ViewpointLayout v = LayoutOf(options);
-  return std::log(double(kPretrainCategories) * v.azimuth_bins *
+  return std::log(double(eval::kNumCategories) * v.azimuth_bins *
                   v.elevation_bins * v.theta_bins);
 }
 
@@ -117,12 +118,12 @@ std::string PretrainOutputLayout(const PretrainOptions& options) {
   s << PretrainNumClasses(options) << " outputs, ";
   if (options.target == PretrainTarget::kViewpoint) {
     const ViewpointLayout v = LayoutOf(options);
-    s << "category softmax 0.." << kPretrainCategories - 1
+    s << "category softmax 0.." << eval::kNumCategories - 1
       << ", then per category c softmaxes of " << v.azimuth_bins << " azimuth, "
       << v.elevation_bins << " elevation [" << kElevationMin << ", "
       << kElevationMax << "), " << v.theta_bins << " theta [" << kThetaMin
-      << ", " << kThetaMax << ") bins from " << kPretrainCategories << " + c * "
-      << v.angles();
+      << ", " << kThetaMax << ") bins from " << eval::kNumCategories
+      << " + c * " << v.angles();
   } else {
     s << "output k = category k / " << PretrainClassesPerCategory(options);
   }
@@ -193,7 +194,7 @@ PretrainBatchScore ScorePretrainBatch(const PretrainOptions& options,
     // (offset, size, target) of the four softmaxes of this sample.
     const int offset = v.angle_offset(c);
     const int softmaxes[4][3] = {
-        {0, kPretrainCategories, c},
+        {0, eval::kNumCategories, c},
         {offset, v.azimuth_bins, a},
         {offset + v.azimuth_bins, v.elevation_bins, e},
         {offset + v.azimuth_bins + v.elevation_bins, v.theta_bins, t}};
@@ -203,7 +204,7 @@ PretrainBatchScore ScorePretrainBatch(const PretrainOptions& options,
       loss_sum += network::SoftmaxCrossEntropy(
           row + begin, &target, 1, size, grad_row ? grad_row + begin : nullptr);
     }
-    score.category_correct += ArgMax(row, kPretrainCategories) == c;
+    score.category_correct += ArgMax(row, eval::kNumCategories) == c;
     score.correct += ArgMax(row + offset, v.azimuth_bins) == a;
   }
   if (grad_logits) {

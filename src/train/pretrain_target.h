@@ -42,8 +42,6 @@ enum class PretrainTarget {
 bool ParsePretrainTarget(const std::string& name, PretrainTarget* target);
 const char* PretrainTargetName(PretrainTarget target);
 
-constexpr int kPretrainCategories = 12;
-
 // Outputs of the classifier (the last inner product's num_output).
 int PretrainNumClasses(const PretrainOptions& options);
 // Single-softmax targets: consecutive labels per category; the viewpoint

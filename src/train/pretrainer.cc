@@ -16,6 +16,7 @@
 #include "network/kernels.h"
 #include "network/model_file.h"
 #include "network/optimizer.h"
+#include "src/eval/metrics.h"
 #include "src/features/object_sampler.h"
 #include "src/train/pretrain_renderer.h"
 #include "src/train/pretrain_state.h"
@@ -569,7 +570,7 @@ util::OptionError PretrainOptions::Check() const {
                  " must be a positive multiple of batch_size (" +
                      std::to_string(batch_size) + "), got " +
                      std::to_string(images_per_epoch)};
-  if (val_images < kPretrainCategories)
+  if (val_images < eval::kNumCategories)
     return Error{"val_images", " must be >= 12 (one per category), got " +
                                    std::to_string(val_images)};
   if (optimizer != "sgd" && optimizer != "adam")
