@@ -33,8 +33,11 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("finetune_schedule", &o.schedule,
              "constant | inverse (lr/(1+epoch)) | step:<n>:<gamma>");
   flags->Add("feature_lr_scale", &o.feature_lr_scale,
-             "Feature-network learning rate relative to the heads' (0 "
-             "freezes the features)");
+             "Feature-network learning rate relative to "
+             "--finetune_learning_rate (0 freezes the features)");
+  flags->Add("head_lr_scale", &o.head_lr_scale,
+             "Heads' learning rate relative to --finetune_learning_rate (0 "
+             "freezes the heads: only the features train)");
   flags->Add("finetune_momentum", &o.momentum, "sgd: momentum");
   flags->Add("finetune_weight_decay", &o.weight_decay, "L2 weight decay");
   flags->Add("finetune_rescale_heads", &o.rescale_heads,

@@ -170,6 +170,7 @@ nlohmann::json FinetuneOptions::ToJson() const {
       {"learning_rate", learning_rate},
       {"schedule", schedule},
       {"feature_lr_scale", feature_lr_scale},
+      {"head_lr_scale", head_lr_scale},
       {"momentum", momentum},
       {"weight_decay", weight_decay},
       {"rescale_heads", rescale_heads},
@@ -218,6 +219,10 @@ util::OptionError FinetuneOptions::Check() const {
   if (!(learning_rate > 0)) return Error{"learning_rate", " must be positive"};
   if (!(feature_lr_scale >= 0))
     return Error{"feature_lr_scale", " must be >= 0"};
+  if (!(head_lr_scale >= 0)) return Error{"head_lr_scale", " must be >= 0"};
+  if (feature_lr_scale == 0 && head_lr_scale == 0)
+    return Error{"head_lr_scale",
+                 " is 0 and so is feature_lr_scale: nothing would train"};
   if (!(context_padding >= 0)) return Error{"context_padding", " must be >= 0"};
   if (!(box_shift >= 0 && box_shift <= 0.5))
     return Error{"box_shift",
@@ -389,6 +394,27 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     // gradient from it).
     std::vector<network::Network*> head_pointers;
     for (auto& h : head_nets) head_pointers.push_back(h.get());
+    // The heads' BatchNorm statistics as fitted: with keep_best, epoch 0 is
+    // the input exactly as given, so it is scored and written with these, not
+    // with statistics recomputed over the fine-tuning set (which may hold
+    // other images than the fit's cache and score differently).
+    std::vector<std::vector<std::vector<float>>> input_head_buffers;
+    for (network::Network* h : head_pointers) {
+      input_head_buffers.emplace_back();
+      for (const auto* b : h->buffers()) {
+        input_head_buffers.back().emplace_back(
+            b->value.data(), b->value.data() + b->value.size());
+      }
+    }
+    auto restore_input_head_statistics = [&] {
+      for (size_t h = 0; h < head_pointers.size(); ++h) {
+        auto& buffers = head_pointers[h]->buffers();
+        for (size_t k = 0; k < buffers.size(); ++k) {
+          std::copy(input_head_buffers[h][k].begin(),
+                    input_head_buffers[h][k].end(), buffers[k]->value.data());
+        }
+      }
+    };
     network::Network* feature_net = features.get();
     network::PoseModel model(std::move(features), std::move(head_nets));
     const bool train_features = o.feature_lr_scale > 0;
@@ -418,9 +444,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
                         o.feature_lr_scale, o.weight_decay, !train_features});
     std::vector<std::unique_ptr<network::Optimizer>> head_optimizers;
     for (int h = 0; h < num_heads; ++h) {
-      head_optimizers.push_back(make_optimizer({"head_" + head_names[h],
-                                                head_pointers[h]->parameters(),
-                                                1.0, o.weight_decay, false}));
+      head_optimizers.push_back(make_optimizer(
+          {"head_" + head_names[h], head_pointers[h]->parameters(),
+           o.head_lr_scale, o.weight_decay, o.head_lr_scale == 0}));
     }
     network::LearningRateSchedule schedule;
     network::LearningRateSchedule::Parse(o.schedule, o.learning_rate, &schedule,
@@ -617,6 +643,12 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       }
     }
     if (!result->resumed) {
+      if (validate) {
+        // Epoch 0: the input heads with their own statistics.
+        statistics_current = true;
+        snapshot(0, validate_now(nullptr));
+        statistics_current = false;
+      }
       if (o.rescale_heads) {
         recompute_head_statistics();
         int channels = 0;
@@ -628,7 +660,6 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         statistics_current = true;
       }
       result->initial_loss = evaluate_loss();
-      if (validate) snapshot(0, validate_now(nullptr));
     }
 
     int epochs_this_run = 0;
@@ -774,7 +805,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       result->kept_epoch = best_epoch;
       LOG(INFO) << "finetune: keeping epoch " << best_epoch
                 << " (best validation MedErr " << best_val << " deg)";
-      statistics_current = false;
+      statistics_current = best_epoch == 0;
+      if (best_epoch == 0) restore_input_head_statistics();
     }
     if (!statistics_current) recompute_head_statistics();
     result->final_loss = evaluate_loss();

@@ -71,6 +71,9 @@ struct FinetuneOptions {
   // Feature-network learning rate = learning_rate * feature_lr_scale;
   // 0 freezes the features (then only the heads train).
   double feature_lr_scale = 1.0;
+  // Heads' learning rate = learning_rate * head_lr_scale; 0 freezes the
+  // heads (then only the features train, towards the fitted heads).
+  double head_lr_scale = 1.0;
   double momentum = 0.9;
   double weight_decay = 5e-4;
   // Before the first epoch, rescale each head's BatchNorm inputs to unit

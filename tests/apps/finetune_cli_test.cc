@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -100,23 +101,31 @@ class FinetuneRunTest : public ::testing::Test {
 test_util::ScopedTempDir* FinetuneRunTest::temp_dir_ = nullptr;
 std::string FinetuneRunTest::dir_;
 
-// Parameters (of all heads) that differ between two heads files of the
-// same classes.
+// Parameters that differ between the heads of two heads files, over the
+// classes that have a head in `path_b` (each must have one in `path_a`).
 int64_t CountDifferentParameters(const std::string& path_a,
                                  const std::string& path_b) {
   const HeadSet a = LoadHeads(path_a), b = LoadHeads(path_b);
-  EXPECT_EQ(a.heads.size(), b.heads.size());
-  int64_t different = 0;
-  for (size_t c = 0; c < a.heads.size() && c < b.heads.size(); ++c) {
-    if (!a.heads[c] || !b.heads[c]) {
-      ADD_FAILURE() << "no head for " << a.class_names[c];
+  int64_t different = 0, compared_heads = 0;
+  for (size_t cb = 0; cb < b.heads.size(); ++cb) {
+    if (!b.heads[cb]) continue;
+    const auto in_a = std::find(a.class_names.begin(), a.class_names.end(),
+                                b.class_names[cb]);
+    const size_t ca = in_a - a.class_names.begin();
+    if (in_a == a.class_names.end() || ca >= a.heads.size() || !a.heads[ca]) {
+      ADD_FAILURE() << "no head for " << b.class_names[cb] << " in " << path_a;
       continue;
     }
-    for (int64_t k = 0; k < a.heads[c]->num_parameters(); ++k) {
-      different += a.heads[c]->flat_parameters().data()[k] !=
-                   b.heads[c]->flat_parameters().data()[k];
+    ++compared_heads;
+    EXPECT_EQ(a.heads[ca]->num_parameters(), b.heads[cb]->num_parameters());
+    for (int64_t k = 0;
+         k < a.heads[ca]->num_parameters() && k < b.heads[cb]->num_parameters();
+         ++k) {
+      different += a.heads[ca]->flat_parameters().data()[k] !=
+                   b.heads[cb]->flat_parameters().data()[k];
     }
   }
+  EXPECT_GT(compared_heads, 0) << path_b << " has no heads";
   return different;
 }
 
@@ -190,6 +199,108 @@ TEST_F(FinetuneRunTest, BoxJitterChangesTheCropsAndResumesExactly) {
             0);
 }
 
+// head_lr_scale = 0 trains the features towards the fitted heads: every
+// head parameter is the input's (no rescale, so nothing else rewrites them)
+// while the feature network's weights move.
+TEST_F(FinetuneRunTest, FrozenHeadsKeepTheirParametersWhileFeaturesTrain) {
+  FinetuneOptions o = Options(dir_ + "/ft_frozen_heads");
+  o.epochs = 2;
+  o.head_lr_scale = 0;
+  o.rescale_heads = false;
+  FinetuneResult result;
+  std::string error;
+  ASSERT_TRUE(Finetune(o, &result, &error)) << error;
+  ASSERT_TRUE(result.finished);
+  EXPECT_EQ(CountDifferentParameters(o.heads, result.heads_path), 0);
+
+  const std::unique_ptr<network::Network> before =
+      network::LoadModel(o.model, &error);
+  ASSERT_TRUE(before) << error;
+  const std::unique_ptr<network::Network> after =
+      network::LoadModel(result.model_path, &error);
+  ASSERT_TRUE(after) << error;
+  // The fine-tuned model holds the network up to the feature layer.
+  const int64_t n = after->num_parameters();
+  ASSERT_LE(n, before->num_parameters());
+  int64_t moved = 0;
+  for (int64_t k = 0; k < n; ++k) {
+    moved += before->flat_parameters().data()[k] !=
+             after->flat_parameters().data()[k];
+  }
+  EXPECT_GT(moved, n / 2);
+
+  // The same run training the heads too ends elsewhere.
+  FinetuneOptions both = o;
+  both.out_dir = dir_ + "/ft_heads_train";
+  both.head_lr_scale = 1;
+  FinetuneResult trained;
+  ASSERT_TRUE(Finetune(both, &trained, &error)) << error;
+  EXPECT_GT(CountDifferentParameters(o.heads, trained.heads_path), 0);
+}
+
+// Buffer values (BatchNorm running statistics) that differ between the
+// heads of two heads files, by class name as CountDifferentParameters.
+int64_t CountDifferentBuffers(const std::string& path_a,
+                              const std::string& path_b) {
+  const HeadSet a = LoadHeads(path_a), b = LoadHeads(path_b);
+  int64_t different = 0;
+  for (size_t cb = 0; cb < b.heads.size(); ++cb) {
+    if (!b.heads[cb]) continue;
+    const size_t ca = std::find(a.class_names.begin(), a.class_names.end(),
+                                b.class_names[cb]) -
+                      a.class_names.begin();
+    if (ca >= a.heads.size() || !a.heads[ca]) {
+      ADD_FAILURE() << "no head for " << b.class_names[cb] << " in " << path_a;
+      continue;
+    }
+    auto& buffers_a = a.heads[ca]->buffers();
+    auto& buffers_b = b.heads[cb]->buffers();
+    EXPECT_EQ(buffers_a.size(), buffers_b.size());
+    for (size_t k = 0; k < buffers_a.size() && k < buffers_b.size(); ++k) {
+      const int64_t n = buffers_a[k]->value.size();
+      EXPECT_EQ(n, buffers_b[k]->value.size());
+      for (int64_t i = 0; i < n; ++i) {
+        different +=
+            buffers_a[k]->value.data()[i] != buffers_b[k]->value.data()[i];
+      }
+    }
+  }
+  return different;
+}
+
+// With a validation split, a run whose every epoch scores worse than its
+// start keeps epoch 0: the input heads exactly as given, with the
+// statistics they were fitted with (not ones recomputed over the
+// fine-tuning images, nor rescaled), and the input feature weights.
+TEST_F(FinetuneRunTest, KeepingEpochZeroWritesTheInputUnchanged) {
+  FinetuneOptions o = Options(dir_ + "/ft_keep_zero");
+  o.epochs = 1;
+  o.val_split = "imagenet_train";
+  // A rate that wrecks the heads in one epoch, so epoch 0 is the best.
+  o.learning_rate = 0.5;
+  FinetuneResult result;
+  std::string error;
+  ASSERT_TRUE(Finetune(o, &result, &error)) << error;
+  ASSERT_TRUE(result.finished);
+  ASSERT_EQ(result.epochs.size(), 1u);
+  ASSERT_GT(result.epochs[0].val_mederr_deg, result.initial_val_mederr_deg);
+  EXPECT_EQ(result.kept_epoch, 0);
+  EXPECT_EQ(CountDifferentParameters(o.heads, result.heads_path), 0);
+  EXPECT_EQ(CountDifferentBuffers(o.heads, result.heads_path), 0);
+  const std::unique_ptr<network::Network> before =
+      network::LoadModel(o.model, &error);
+  ASSERT_TRUE(before) << error;
+  const std::unique_ptr<network::Network> after =
+      network::LoadModel(result.model_path, &error);
+  ASSERT_TRUE(after) << error;
+  int64_t moved = 0;
+  for (int64_t k = 0; k < after->num_parameters(); ++k) {
+    moved += before->flat_parameters().data()[k] !=
+             after->flat_parameters().data()[k];
+  }
+  EXPECT_EQ(moved, 0);
+}
+
 TEST_F(FinetuneRunTest, BadOptionsAreOneClearError) {
   FinetuneResult result;
   std::string error;
@@ -230,6 +341,11 @@ TEST(FinetuneCliTest, BadOptionsNameTheFlag) {
       1);
   EXPECT_THAT(output, HasSubstr("finetune: --finetune_optimizer: unknown "
                                 "value 'rmsprop' (sgd, adam)"));
+  EXPECT_EQ(test_util::RunPosereg(
+                common + "--head_lr_scale=0 --feature_lr_scale=0", &output),
+            1);
+  EXPECT_THAT(output, HasSubstr("finetune: --head_lr_scale is 0 and so is "
+                                "feature_lr_scale: nothing would train"));
 }
 
 }  // namespace

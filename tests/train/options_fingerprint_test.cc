@@ -92,6 +92,7 @@ TEST(FinetuneOptionsFingerprintTest, ResultSettingsChangeIt) {
       {"weight_decay", [](FinetuneOptions* o) { o->weight_decay = 0; }},
       {"class_ids", [](FinetuneOptions* o) { o->class_ids = {2}; }},
       {"keep_best", [](FinetuneOptions* o) { o->keep_best = false; }},
+      {"head_lr_scale", [](FinetuneOptions* o) { o->head_lr_scale = 0; }},
   });
   ExpectFakeOptionCounts<FinetuneOptions>();
 }
