@@ -5,14 +5,17 @@
 //               with real-like poses of other objects (imagenet_val), and a
 //               test set at the real PASCAL3D+ val poses when
 //               ../shared/data/pascal3d is there (pascal_val; real-like
-//               poses otherwise)
+//               poses otherwise), and a fine-tuning set with real-like poses
+//               (finetune_train, three times the training set: only
+//               fine-tuning sees it)
 //   2. cache    fc6 features of the shipped default network (training set
 //               flip-augmented)
 //   3. fit      one head per category with the default Ceres solver, and
 //               with Adam for comparison; each keeps the iterate with the
 //               best validation MedErr (imagenet_val) and stops early
-//   4. finetune the features and heads end to end, keeping the epoch with
-//               the best validation MedErr
+//   4. finetune the features and heads end to end on all training images
+//               (the fitted ones and the fine-tuning set), keeping the
+//               epoch with the best validation MedErr
 //   5. cache    the test set with the fine-tuned features
 //   6. eval     the paper-layout table: per-category mean rotation (a
 //               constant baseline), fitted heads (Ceres, Adam), fine-tuned
@@ -104,6 +107,7 @@ struct Scale {
   int train_per_class, uniform_per_class, val_per_class, test_per_class;
   std::string hidden;
   int stage1_iterations, stage2_iterations;
+  int finetune_per_class;
   int finetune_epochs;
 };
 
@@ -125,8 +129,9 @@ int RunDemo(int argc, char** argv) {
   const std::string out = demo.out.empty() ? "posereg_demo" : demo.out;
   const std::string model = demo.model.empty() ? DefaultModel() : demo.model;
   const Scale scale =
-      demo.tiny ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 2}
-                : Scale{"all", 480, 80, 80, 60, "256,64", 50, 150, 3};
+      demo.tiny
+          ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 900, 2}
+          : Scale{"all", 480, 80, 80, 60, "256,64", 50, 150, 1440, 2};
   std::string pose_list = demo.test_poses;
   if (pose_list.empty() && !demo.tiny) pose_list = DefaultPoseList();
   std::string error;
@@ -192,7 +197,13 @@ int RunDemo(int argc, char** argv) {
   fit_adam.fit.seed = demo.seed;
   FinetuneCommandOptions finetune;
   finetune.finetune.dataset = data;
-  finetune.finetune.split = "imagenet_train+synthetic_train";
+  // Fine-tuning trains the whole network, which on the fitted heads' 560
+  // images per category only fits them: on the demo's data (Ceres heads at
+  // 14.50 deg validation MedErr) every variant rose to 14.8-15.2 (Adam 3e-5,
+  // features 1x, 0.1x, heads frozen, box jitter; docs/fitting.md). With
+  // 1440 more renders per category it fell to 14.28 after 2 epochs (3rd:
+  // 14.35).
+  finetune.finetune.split = "imagenet_train+synthetic_train+finetune_train";
   finetune.finetune.model = model;
   finetune.finetune.heads = out + "/heads.h5";
   finetune.finetune.out_dir = out + "/finetuned";
@@ -218,6 +229,9 @@ int RunDemo(int argc, char** argv) {
            .ToArgs()},
       {"render a validation set (real-like poses, other objects)",
        render(scale.val_per_class, "real", "val", "imagenet", 4).ToArgs()},
+      {"render a fine-tuning set (real-like poses)",
+       render(scale.finetune_per_class, "real", "train", "finetune", 5)
+           .ToArgs()},
       {pose_list.empty()
            ? "render the test set (real-like poses)"
            : "render the test set at the PASCAL3D+ val poses of " + pose_list,

@@ -40,6 +40,9 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
              "freezes the heads: only the features train)");
   flags->Add("finetune_momentum", &o.momentum, "sgd: momentum");
   flags->Add("finetune_weight_decay", &o.weight_decay, "L2 weight decay");
+  flags->Add("finetune_statistics_max_objects", &o.statistics_max_objects,
+             "Training objects per head whose crops give the heads' "
+             "BatchNorm statistics, evenly spaced over the split (0: all)");
   flags->Add("finetune_rescale_heads", &o.rescale_heads,
              "Before training, rescale the heads' BatchNorm inputs to unit "
              "variance (the same function; a step then moves every head "
@@ -72,7 +75,7 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   for (const char* field :
        {"epochs", "batch_size", "optimizer", "learning_rate", "schedule",
         "momentum", "weight_decay", "rescale_heads", "flip", "box_shift",
-        "box_scale", "val_split", "keep_best"}) {
+        "box_scale", "val_split", "keep_best", "statistics_max_objects"}) {
     flags->SetsField(std::string("finetune_") + field, field);
   }
 }

@@ -171,6 +171,7 @@ nlohmann::json FinetuneOptions::ToJson() const {
       {"schedule", schedule},
       {"feature_lr_scale", feature_lr_scale},
       {"head_lr_scale", head_lr_scale},
+      {"statistics_max_objects", statistics_max_objects},
       {"momentum", momentum},
       {"weight_decay", weight_decay},
       {"rescale_heads", rescale_heads},
@@ -231,6 +232,8 @@ util::OptionError FinetuneOptions::Check() const {
     return Error{"box_scale",
                  " must be in [0, 1], got " + std::to_string(box_scale)};
   if (max_objects < 0) return Error{"max_objects", " must be >= 0"};
+  if (statistics_max_objects < 0)
+    return Error{"statistics_max_objects", " must be >= 0"};
   if (max_epochs_this_run < 0)
     return Error{"max_epochs_this_run", " must be >= 0"};
   network::LearningRateSchedule parsed_schedule;
@@ -522,10 +525,20 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       model.SetTraining(false);
       const int64_t feature_dim = heads.feature_dim;
       for (int h = 0; h < num_heads; ++h) {
+        std::vector<int> objects;
+        for (int i = 0; i < static_cast<int>(samples.size()); ++i) {
+          if (samples[i].head == h) objects.push_back(i);
+        }
+        // At most statistics_max_objects of them, evenly spaced over the
+        // set (the split's parts in order): each recomputation is a
+        // forward pass over these crops.
+        const int64_t cap = o.statistics_max_objects;
+        const int64_t n = static_cast<int64_t>(objects.size());
+        const int64_t used = cap > 0 ? std::min(cap, n) : n;
         // (sample, crop) pairs of head h.
         std::vector<std::pair<int, int>> mine;
-        for (int i = 0; i < static_cast<int>(samples.size()); ++i) {
-          if (samples[i].head != h) continue;
+        for (int64_t j = 0; j < used; ++j) {
+          const int i = objects[j * n / used];
           for (int k = 0; k < crops_per_sample; ++k) mine.emplace_back(i, k);
         }
         if (mine.empty()) continue;

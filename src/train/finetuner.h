@@ -80,6 +80,12 @@ struct FinetuneOptions {
   // variance (src/train/batch_norm_rescale.h: the heads compute the same
   // function, and a step moves every head by a comparable amount).
   bool rescale_heads = true;
+  // The heads' BatchNorm population statistics (recomputed before training,
+  // before each validation and at the end) come from at most this many
+  // training objects per head, evenly spaced over the split (0: all). Each
+  // recomputation is a forward pass over their crops; 1000 objects (2000
+  // crops with flips) estimate a channel's mean to ~2% of its deviation.
+  int statistics_max_objects = 1000;
   bool flip = true;
   // Box jitter of the training crops, drawn anew every epoch as pretraining
   // jitters its boxes: each crop is re-cut from itself around a centre

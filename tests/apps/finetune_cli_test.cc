@@ -301,6 +301,27 @@ TEST_F(FinetuneRunTest, KeepingEpochZeroWritesTheInputUnchanged) {
   EXPECT_EQ(moved, 0);
 }
 
+// The heads' statistics come from at most statistics_max_objects objects
+// per head: a cap above the 24 objects of each class changes nothing; a cap
+// of 2 gives other statistics (and, through the rescale, other weights).
+TEST_F(FinetuneRunTest, StatisticsComeFromAtMostTheCappedObjects) {
+  std::string error;
+  auto run = [&](const std::string& name, int cap) {
+    FinetuneOptions o = Options(dir_ + "/" + name);
+    o.epochs = 1;
+    o.statistics_max_objects = cap;
+    FinetuneResult result;
+    EXPECT_TRUE(Finetune(o, &result, &error)) << error;
+    return result.heads_path;
+  };
+  const std::string all = run("ft_stats_all", 0);
+  const std::string above = run("ft_stats_above", 1000);
+  const std::string two = run("ft_stats_two", 2);
+  EXPECT_EQ(CountDifferentBuffers(all, above), 0);
+  EXPECT_EQ(CountDifferentParameters(all, above), 0);
+  EXPECT_GT(CountDifferentBuffers(all, two), 0);
+}
+
 TEST_F(FinetuneRunTest, BadOptionsAreOneClearError) {
   FinetuneResult result;
   std::string error;

@@ -93,6 +93,8 @@ TEST(FinetuneOptionsFingerprintTest, ResultSettingsChangeIt) {
       {"class_ids", [](FinetuneOptions* o) { o->class_ids = {2}; }},
       {"keep_best", [](FinetuneOptions* o) { o->keep_best = false; }},
       {"head_lr_scale", [](FinetuneOptions* o) { o->head_lr_scale = 0; }},
+      {"statistics_max_objects",
+       [](FinetuneOptions* o) { o->statistics_max_objects = 5; }},
   });
   ExpectFakeOptionCounts<FinetuneOptions>();
 }
