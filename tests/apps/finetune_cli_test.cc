@@ -199,6 +199,32 @@ TEST_F(FinetuneRunTest, BoxJitterChangesTheCropsAndResumesExactly) {
             0);
 }
 
+// Parameters of the fine-tuned feature network (the input model cut at the
+// heads' layer) that differ from the input model's; their number in
+// *num_parameters.
+int64_t CountMovedFeatureParameters(const std::string& input_model,
+                                    const std::string& finetuned_model,
+                                    int64_t* num_parameters = nullptr) {
+  std::string error;
+  const std::unique_ptr<network::Network> before =
+      network::LoadModel(input_model, &error);
+  const std::unique_ptr<network::Network> after =
+      network::LoadModel(finetuned_model, &error);
+  if (!before || !after) {
+    ADD_FAILURE() << error;
+    return -1;
+  }
+  const int64_t n = after->num_parameters();
+  EXPECT_LE(n, before->num_parameters());
+  if (num_parameters) *num_parameters = n;
+  int64_t moved = 0;
+  for (int64_t k = 0; k < n && k < before->num_parameters(); ++k) {
+    moved += before->flat_parameters().data()[k] !=
+             after->flat_parameters().data()[k];
+  }
+  return moved;
+}
+
 // head_lr_scale = 0 trains the features towards the fitted heads: every
 // head parameter is the input's (no rescale, so nothing else rewrites them)
 // while the feature network's weights move.
@@ -213,21 +239,10 @@ TEST_F(FinetuneRunTest, FrozenHeadsKeepTheirParametersWhileFeaturesTrain) {
   ASSERT_TRUE(result.finished);
   EXPECT_EQ(CountDifferentParameters(o.heads, result.heads_path), 0);
 
-  const std::unique_ptr<network::Network> before =
-      network::LoadModel(o.model, &error);
-  ASSERT_TRUE(before) << error;
-  const std::unique_ptr<network::Network> after =
-      network::LoadModel(result.model_path, &error);
-  ASSERT_TRUE(after) << error;
-  // The fine-tuned model holds the network up to the feature layer.
-  const int64_t n = after->num_parameters();
-  ASSERT_LE(n, before->num_parameters());
-  int64_t moved = 0;
-  for (int64_t k = 0; k < n; ++k) {
-    moved += before->flat_parameters().data()[k] !=
-             after->flat_parameters().data()[k];
-  }
-  EXPECT_GT(moved, n / 2);
+  int64_t num_parameters = 0;
+  EXPECT_GT(
+      CountMovedFeatureParameters(o.model, result.model_path, &num_parameters),
+      num_parameters / 2);
 
   // The same run training the heads too ends elsewhere.
   FinetuneOptions both = o;
@@ -287,18 +302,7 @@ TEST_F(FinetuneRunTest, KeepingEpochZeroWritesTheInputUnchanged) {
   EXPECT_EQ(result.kept_epoch, 0);
   EXPECT_EQ(CountDifferentParameters(o.heads, result.heads_path), 0);
   EXPECT_EQ(CountDifferentBuffers(o.heads, result.heads_path), 0);
-  const std::unique_ptr<network::Network> before =
-      network::LoadModel(o.model, &error);
-  ASSERT_TRUE(before) << error;
-  const std::unique_ptr<network::Network> after =
-      network::LoadModel(result.model_path, &error);
-  ASSERT_TRUE(after) << error;
-  int64_t moved = 0;
-  for (int64_t k = 0; k < after->num_parameters(); ++k) {
-    moved += before->flat_parameters().data()[k] !=
-             after->flat_parameters().data()[k];
-  }
-  EXPECT_EQ(moved, 0);
+  EXPECT_EQ(CountMovedFeatureParameters(o.model, result.model_path), 0);
 }
 
 // The heads' statistics come from at most statistics_max_objects objects
