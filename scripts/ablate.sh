@@ -1,25 +1,33 @@
 #!/usr/bin/env bash
-# The paper's ablations on the synthetic benchmark (issue 7, docs/ablation.md):
+# The paper's ablations on the synthetic benchmark (issues 7 and 15,
+# docs/ablation.md), at the demo's defaults (apps/demo_command.cc):
 #   representation  axis-angle vs quaternion
 #   feature layer   fc6 vs fc7 vs pool5
 #   loss            MSE then geodesic vs MSE only vs geodesic only
-#   training data   augmented vs rendered vs both
+#   training data   both sets vs the real-like set vs the uniform set
 #   fine-tuning     before vs after
-#   solver          Adam vs Ceres L-BFGS
-# Every variant differs from one baseline (fc6, axis-angle, MSE then geodesic,
-# both training sets, Adam, before fine-tuning) in one setting and is run with
-# each of SEEDS (head initialisation, mini-batch order, fine-tuning order);
-# the table gives the mean and the spread over the seeds.
+#   solver          Ceres L-BFGS vs Adam
+#   test-time aug.  none vs flip fusion
+# Every variant differs from one baseline (the demo's Ceres row: fc6,
+# axis-angle, MSE then geodesic, both training sets with flips, ceres_lbfgs
+# with a per-category weight decay chosen on validation, the best validation
+# iterate kept) in one setting and is run with each of SEEDS (head
+# initialisation, mini-batch order, fine-tuning order); the table gives the
+# mean and the standard deviation over the seeds.
 #
 #   scripts/ablate.sh [OUT_DIR]          (default posereg_ablation)
 #
-# Settings (environment variables, defaults in brackets):
+# Settings (environment variables, defaults in brackets; the defaults are
+# the demo's):
 #   POSEREG [build/posereg]  MODEL [data/models/vggm_small.h5]
 #   SEEDS ["1 2 3"]  CLASSES [all]  HIDDEN [256,64]
-#   REAL_IMAGES [80]      per class, real-like poses ("augmented" = these with
-#                         3D pose jittering, JITTER)
-#   RENDERED_IMAGES [80]  per class, uniform poses, flip only ("rendered")
-#   JITTER [tilt=-4:4:4,azimuth=-2:2:2,flip=1]  (18 samples per object)
+#   REAL_IMAGES [480]     per class, real-like poses (imagenet_train)
+#   RENDERED_IMAGES [80]  per class, uniform poses (synthetic_train)
+#   VAL_IMAGES [80]       per class, real-like poses (imagenet_val): the
+#                         validation split every fit selects on
+#   FINETUNE_IMAGES [3 x REAL_IMAGES]  per class, real-like poses
+#                         (finetune_train): seen by fine-tuning only
+#   WEIGHT_DECAY [1,10]   ceres: per-category candidates, chosen on validation
 #   TEST_POSES [../shared/data/pascal3d/voc12val_easy_poses.csv if present]
 #   TEST_IMAGES [60]      per class when there is no pose list
 #   FINETUNE_EPOCHS [2]
@@ -34,10 +42,12 @@ MODEL="${MODEL:-$ROOT/data/models/vggm_small.h5}"
 SEEDS="${SEEDS:-1 2 3}"
 CLASSES="${CLASSES:-all}"
 HIDDEN="${HIDDEN:-256,64}"
-REAL_IMAGES="${REAL_IMAGES:-80}"
+REAL_IMAGES="${REAL_IMAGES:-480}"
 RENDERED_IMAGES="${RENDERED_IMAGES:-80}"
-JITTER="${JITTER:-tilt=-4:4:4,azimuth=-2:2:2,flip=1}"
+VAL_IMAGES="${VAL_IMAGES:-80}"
+WEIGHT_DECAY="${WEIGHT_DECAY:-1,10}"
 TEST_IMAGES="${TEST_IMAGES:-60}"
+FINETUNE_IMAGES="${FINETUNE_IMAGES:-$((3 * REAL_IMAGES))}"
 FINETUNE_EPOCHS="${FINETUNE_EPOCHS:-2}"
 DEFAULT_POSES="$ROOT/../shared/data/pascal3d/voc12val_easy_poses.csv"
 TEST_POSES="${TEST_POSES-$([ -f "$DEFAULT_POSES" ] && echo "$DEFAULT_POSES")}"
@@ -51,7 +61,7 @@ RUNS="$OUT/runs.csv"
 START=$(date +%s)
 log() { echo "[ablate $(( $(date +%s) - START )) s] $*"; }
 
-# ---- data: the real-like set, the uniformly rendered set, the test set.
+# ---- data: the demo's sets (same samplers, sizes and seeds).
 render() {  # name args...
   local name="$1"; shift
   [ -f "$OUT/.rendered_$name" ] && return
@@ -60,97 +70,112 @@ render() {  # name args...
   touch "$OUT/.rendered_$name"
 }
 render real --images_per_class="$REAL_IMAGES" --sampler=real --split=train \
-  --source=imagenet --seed=11
+  --source=imagenet --seed=1
 render rendered --images_per_class="$RENDERED_IMAGES" --sampler=uniform \
-  --split=train --source=synthetic --seed=12
+  --split=train --source=synthetic --seed=2
+render val --images_per_class="$VAL_IMAGES" --sampler=real --split=val \
+  --source=imagenet --seed=4
+render finetune --images_per_class="$FINETUNE_IMAGES" --sampler=real \
+  --split=train --source=finetune --seed=5
 if [ -n "$TEST_POSES" ]; then
-  render test --pose_list="$TEST_POSES" --split=val --source=pascal --seed=13
+  render test --pose_list="$TEST_POSES" --split=val --source=pascal --seed=3
 else
   render test --images_per_class="$TEST_IMAGES" --sampler=real --split=val \
-    --source=pascal --seed=13
+    --source=pascal --seed=3
 fi
 
-# ---- feature caches.
-cache() {  # out model layer split augment [extra]
+# ---- feature caches (training sets with flips, as the demo's).
+cache() {  # out model layer split augment filter
   local out="$OUT/$1"
   [ -f "$out" ] && return
   log "cache $1"
   "$POSEREG" cache --dataset="$DATA" --model="$2" --layer="$3" --split="$4" \
-    --augment="$5" ${6:+"$6"} --out="$out" --quiet
+    --augment="$5" --filter="$6" --out="$out" --quiet
 }
 for layer in fc6 fc7 pool5; do
-  cache "aug_$layer.h5" "$MODEL" "$layer" imagenet_train pose_jitter --jitter="$JITTER"
-  cache "rend_$layer.h5" "$MODEL" "$layer" synthetic_train flip
-  cache "test_$layer.h5" "$MODEL" "$layer" pascal_val none --filter=vk
+  cache "real_$layer.h5" "$MODEL" "$layer" imagenet_train flip viewpoint
+  cache "rend_$layer.h5" "$MODEL" "$layer" synthetic_train flip viewpoint
+  cache "val_$layer.h5" "$MODEL" "$layer" imagenet_val none viewpoint
+  cache "test_$layer.h5" "$MODEL" "$layer" pascal_val none vk
 done
+cache test_fc6_flip.h5 "$MODEL" fc6 pascal_val flip vk  # for --tta=flip
 
 # ---- fits and evaluations.
 [ -f "$RUNS" ] || echo "experiment,variant,seed,results" > "$RUNS"
 record() {  # experiment variant seed results_dir
   grep -q "^$1,$2,$3," "$RUNS" || echo "$1,$2,$3,$4/results.json" >> "$RUNS"
 }
-evaluate() {  # heads cache dir
-  [ -f "$3/results.json" ] || "$POSEREG" eval --heads="$1" --cache="$2" --out="$3" --quiet > /dev/null
+evaluate() {  # heads cache dir [eval flags...]
+  local heads="$1" cache="$2" dir="$3"; shift 3
+  [ -f "$dir/results.json" ] || "$POSEREG" eval --heads="$heads" --cache="$cache" \
+    --out="$dir" --quiet "$@" > /dev/null
 }
-ADAM=(--solver=adam --stage1_epochs=10 --stage2_epochs=10 --batch_size=64
-      --learning_rate=1e-3 --schedule=inverse)
+CERES=(--solver=ceres_lbfgs --weight_decay="$WEIGHT_DECAY" --stage1_iterations=50
+       --stage2_iterations=150 --log_every=5)
 fit() {  # name seed train_caches layer [fit flags...]
   local name="$1" seed="$2" caches="$3" layer="$4"; shift 4
   local dir="$OUT/runs/$name/seed$seed"
   mkdir -p "$dir"
   if [ ! -f "$dir/heads.h5" ]; then
     log "fit $name seed $seed"
-    "$POSEREG" fit --cache="$caches" --hidden="$HIDDEN" --seed="$seed" \
-      --out="$dir/heads.h5" --log_every=1000 --quiet "$@" > "$dir/fit.log"
+    "$POSEREG" fit --cache="$caches" --val_cache="$OUT/val_$layer.h5" \
+      --hidden="$HIDDEN" --seed="$seed" --out="$dir/heads.h5" --quiet "$@" \
+      > "$dir/fit.log"
   fi
   evaluate "$dir/heads.h5" "$OUT/test_$layer.h5" "$dir/eval"
 }
-both() { echo "$OUT/aug_$1.h5,$OUT/rend_$1.h5"; }
+both() { echo "$OUT/real_$1.h5,$OUT/rend_$1.h5"; }
 for seed in $SEEDS; do
-  fit baseline "$seed" "$(both fc6)" fc6 "${ADAM[@]}"
-  record "representation" "axis-angle" "$seed" "$OUT/runs/baseline/seed$seed/eval"
-  record "feature layer" "fc6" "$seed" "$OUT/runs/baseline/seed$seed/eval"
-  record "loss" "MSE then geodesic" "$seed" "$OUT/runs/baseline/seed$seed/eval"
-  record "training data" "both" "$seed" "$OUT/runs/baseline/seed$seed/eval"
-  record "fine-tuning" "before" "$seed" "$OUT/runs/baseline/seed$seed/eval"
-  record "solver" "Adam" "$seed" "$OUT/runs/baseline/seed$seed/eval"
+  base="$OUT/runs/baseline/seed$seed"
+  fit baseline "$seed" "$(both fc6)" fc6 "${CERES[@]}"
+  for experiment in "representation,axis-angle" "feature layer,fc6" \
+      "loss,MSE then geodesic" "training data,both" "fine-tuning,before" \
+      "solver,Ceres L-BFGS" "test-time augmentation,none"; do
+    record "${experiment%%,*}" "${experiment#*,}" "$seed" "$base/eval"
+  done
 
-  fit quaternion "$seed" "$(both fc6)" fc6 "${ADAM[@]}" --representation=quaternion
+  fit quaternion "$seed" "$(both fc6)" fc6 "${CERES[@]}" --representation=quaternion
   record "representation" "quaternion" "$seed" "$OUT/runs/quaternion/seed$seed/eval"
   for layer in fc7 pool5; do
-    fit "$layer" "$seed" "$(both $layer)" "$layer" "${ADAM[@]}"
+    fit "$layer" "$seed" "$(both $layer)" "$layer" "${CERES[@]}"
     record "feature layer" "$layer" "$seed" "$OUT/runs/$layer/seed$seed/eval"
   done
-  fit mse_only "$seed" "$(both fc6)" fc6 "${ADAM[@]}" --loss=mse
+  fit mse_only "$seed" "$(both fc6)" fc6 "${CERES[@]}" --loss=mse
   record "loss" "MSE only" "$seed" "$OUT/runs/mse_only/seed$seed/eval"
-  fit geodesic_only "$seed" "$(both fc6)" fc6 "${ADAM[@]}" --mse_warm_start=false \
-    --stage1_epochs=0 --stage2_epochs=20
+  fit geodesic_only "$seed" "$(both fc6)" fc6 "${CERES[@]}" --mse_warm_start=false \
+    --stage1_iterations=0 --stage2_iterations=200
   record "loss" "geodesic only" "$seed" "$OUT/runs/geodesic_only/seed$seed/eval"
-  fit augmented "$seed" "$OUT/aug_fc6.h5" fc6 "${ADAM[@]}"
-  record "training data" "augmented" "$seed" "$OUT/runs/augmented/seed$seed/eval"
-  fit rendered "$seed" "$OUT/rend_fc6.h5" fc6 "${ADAM[@]}"
-  record "training data" "rendered" "$seed" "$OUT/runs/rendered/seed$seed/eval"
-  fit ceres "$seed" "$(both fc6)" fc6 --solver=ceres_lbfgs --stage1_iterations=50 \
-    --stage2_iterations=150
-  record "solver" "Ceres L-BFGS" "$seed" "$OUT/runs/ceres/seed$seed/eval"
+  fit real_only "$seed" "$OUT/real_fc6.h5" fc6 "${CERES[@]}"
+  record "training data" "real-like only" "$seed" "$OUT/runs/real_only/seed$seed/eval"
+  fit rendered_only "$seed" "$OUT/rend_fc6.h5" fc6 "${CERES[@]}"
+  record "training data" "uniform only" "$seed" "$OUT/runs/rendered_only/seed$seed/eval"
+  fit adam "$seed" "$(both fc6)" fc6 --solver=adam --log_every=1
+  record "solver" "Adam" "$seed" "$OUT/runs/adam/seed$seed/eval"
+  evaluate "$base/heads.h5" "$OUT/test_fc6_flip.h5" "$base/eval_tta" --tta=flip
+  record "test-time augmentation" "flip" "$seed" "$base/eval_tta"
 
-  # After fine-tuning: the baseline's heads and the network trained end to end
-  # on the images of both training sets (flips), then the test set re-cached.
+  # After fine-tuning: the baseline's network and heads trained end to end on
+  # the images of both training sets and the fine-tuning set (the demo's
+  # settings: Adam 3e-5, flips, the best validation epoch kept, 0 = the
+  # input), then the test set re-cached.
   ft="$OUT/runs/finetuned/seed$seed"
   mkdir -p "$OUT/runs/finetuned"
   if [ ! -f "$ft/heads.h5" ]; then
     log "finetune seed $seed"
-    "$POSEREG" finetune --dataset="$DATA" --split=imagenet_train+synthetic_train \
-      --model="$MODEL" --heads="$OUT/runs/baseline/seed$seed/heads.h5" --out="$ft" \
-      --finetune_epochs="$FINETUNE_EPOCHS" --seed="$seed" --quiet > "$ft.log"
+    "$POSEREG" finetune --dataset="$DATA" \
+      --split=imagenet_train+synthetic_train+finetune_train \
+      --model="$MODEL" --heads="$base/heads.h5" --out="$ft" \
+      --finetune_epochs="$FINETUNE_EPOCHS" --finetune_optimizer=adam \
+      --finetune_learning_rate=3e-5 --finetune_val_split=imagenet_val \
+      --seed="$seed" --quiet > "$ft.log"
   fi
-  cache "runs/finetuned/seed$seed/test_fc6.h5" "$ft/model.h5" fc6 pascal_val none --filter=vk
+  cache "runs/finetuned/seed$seed/test_fc6.h5" "$ft/model.h5" fc6 pascal_val none vk
   evaluate "$ft/heads.h5" "$ft/test_fc6.h5" "$ft/eval"
   record "fine-tuning" "after" "$seed" "$ft/eval"
 done
 
 COMMIT="$(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo unknown)"
 /usr/bin/python3 "$ROOT/tools/ablation_table.py" --runs="$RUNS" --commit="$COMMIT" \
-  --settings="classes $CLASSES; $REAL_IMAGES real-like + $RENDERED_IMAGES uniform images per class; jitter $JITTER; head $HIDDEN; test poses ${TEST_POSES:-real-like sampled}; model $(basename "$MODEL"); seeds $SEEDS" \
+  --settings="classes $CLASSES; $REAL_IMAGES real-like + $RENDERED_IMAGES uniform training, $VAL_IMAGES validation and $FINETUNE_IMAGES fine-tuning images per class; flips; head $HIDDEN; ceres weight decay from $WEIGHT_DECAY on validation; test poses ${TEST_POSES:-real-like sampled}; model $(basename "$MODEL"); seeds $SEEDS" \
   --out="$OUT/ablation.md"
 log "done: $OUT/ablation.md"
