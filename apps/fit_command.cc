@@ -55,21 +55,10 @@ std::string JoinNumbers(const std::vector<double>& values) {
 }  // namespace
 
 void AddRepresentationFlag(FlagTable* flags, train::FitOptions* fit) {
-  train::FitOptions& o = *fit;
-  flags->AddCustom(
-      "representation",
-      {"string",
-       [&o](const std::string& text, std::string* error) {
-         if (cost_functions::ParseRotationParam(text, &o.representation))
-           return true;
-         *error = "unknown value '" + text + "' (axis_angle, quaternion)";
-         return false;
-       },
-       [&o] {
-         return std::string(
-             cost_functions::RotationParamName(o.representation));
-       }},
-      "axis_angle (FC 3, pi*tanh) or quaternion (FC 4, L2 norm)");
+  AddEnumFlag(flags, "representation", &fit->representation,
+              cost_functions::ParseRotationParam,
+              cost_functions::RotationParamName, "axis_angle, quaternion",
+              "axis_angle (FC 3, pi*tanh) or quaternion (FC 4, L2 norm)");
 }
 
 void AddHiddenFlag(FlagTable* flags, train::FitOptions* fit) {
@@ -94,16 +83,9 @@ void FitCommandOptions::AddFlags(FlagTable* flags) {
   AddSharedFlag(flags, "out", &out);
   train::FitOptions& o = fit;
   AddRepresentationFlag(flags, &o);
-  flags->AddCustom("solver",
-                   {"string",
-                    [&o](const std::string& text, std::string* error) {
-                      if (train::ParseSolver(text, &o.solver)) return true;
-                      *error = "unknown value '" + text +
-                               "' (ceres_lbfgs, ceres_lm, adam, sgd)";
-                      return false;
-                    },
-                    [&o] { return std::string(train::SolverName(o.solver)); }},
-                   "ceres_lbfgs | ceres_lm | adam | sgd");
+  AddEnumFlag(flags, "solver", &o.solver, train::ParseSolver, train::SolverName,
+              "ceres_lbfgs, ceres_lm, adam, sgd",
+              "ceres_lbfgs | ceres_lm | adam | sgd");
   AddHiddenFlag(flags, &o);
   flags->AddCustom(
       "loss",

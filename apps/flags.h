@@ -123,6 +123,27 @@ class FlagTable {
   bool help_requested_ = false;
 };
 
+// A flag for an enumerated field, parsed by the library's own parser:
+// `parse(text, field)` (false on an unknown name, which is refused as
+// "unknown value 'x' (<allowed>)") and shown by `name(*field)`, e.g.
+//   AddEnumFlag(flags, "solver", &fit.solver, train::ParseSolver,
+//               train::SolverName, "ceres_lbfgs, ceres_lm, adam, sgd", help);
+template <typename Enum, typename Parse, typename Name>
+void AddEnumFlag(FlagTable* flags, const std::string& flag, Enum* field,
+                 Parse parse, Name name, const std::string& allowed,
+                 const std::string& help) {
+  flags->AddCustom(
+      flag,
+      {"string",
+       [field, parse, allowed](const std::string& text, std::string* error) {
+         if (parse(text, field)) return true;
+         *error = "unknown value '" + text + "' (" + allowed + ")";
+         return false;
+       },
+       [field, name] { return std::string(name(*field)); }},
+      help);
+}
+
 template <typename Options>
 nlohmann::json FlagsToJson(const Options& options) {
   Options copy = options;
