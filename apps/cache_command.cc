@@ -80,6 +80,7 @@ void CacheCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("report_json", &report_json,
              "Also write the run's report as JSON here");
   flags->SetsField("classes", "class_ids");
+  flags->SetsField("crop_size", "output_size");
   flags->SetsField("prefetch", "prefetch_batches");
 }
 

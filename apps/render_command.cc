@@ -156,7 +156,7 @@ bool RenderCommandOptions::ToDatasetOptions(
   // A contact sheet of fresh samples writes no dataset: only the
   // synthesizer's settings matter then.
   const util::OptionError problem =
-      o.out_dir.empty() ? util::OptionError{"", o.synth.Check()} : o.Check();
+      o.out_dir.empty() ? o.synth.Check() : o.Check();
   *error = FlagsExplain(*this, problem);
   return error->empty();
 }

@@ -21,23 +21,25 @@ bool IsAffine(const Eigen::Matrix3d& m) {
 
 }  // namespace
 
-std::string CropOptions::Check() const {
+util::OptionError CropOptions::Check() const {
   std::ostringstream s;
   if (output_size < 1 || output_size > 16384) {
-    s << "crop option 'output_size' must be in [1, 16384], got " << output_size;
-  } else if (!std::isfinite(context_padding) || context_padding < 0 ||
-             context_padding > 10) {
-    s << "crop option 'context_padding' must be in [0, 10], got "
-      << context_padding;
-  } else if (interpolation != cv::INTER_NEAREST &&
-             interpolation != cv::INTER_LINEAR &&
-             interpolation != cv::INTER_CUBIC &&
-             interpolation != cv::INTER_LANCZOS4) {
-    s << "crop option 'interpolation' must be INTER_NEAREST, INTER_LINEAR, "
-         "INTER_CUBIC or INTER_LANCZOS4, got "
-      << interpolation;
+    s << " must be in [1, 16384], got " << output_size;
+    return {"output_size", s.str()};
   }
-  return s.str();
+  if (!std::isfinite(context_padding) || context_padding < 0 ||
+      context_padding > 10) {
+    s << " must be in [0, 10], got " << context_padding;
+    return {"context_padding", s.str()};
+  }
+  if (interpolation != cv::INTER_NEAREST && interpolation != cv::INTER_LINEAR &&
+      interpolation != cv::INTER_CUBIC && interpolation != cv::INTER_LANCZOS4) {
+    s << " must be INTER_NEAREST, INTER_LINEAR, INTER_CUBIC or INTER_LANCZOS4, "
+         "got "
+      << interpolation;
+    return {"interpolation", s.str()};
+  }
+  return {};
 }
 
 bool ParseResizeMode(const std::string& name, ResizeMode* mode) {
@@ -152,10 +154,14 @@ CropWarp CropWarpAt(const Eigen::Vector2d& centre, const Eigen::Vector2d& size,
   return warp;
 }
 
+std::string CheckCrop(const CropOptions& options, const Box& box) {
+  const util::OptionError problem = util::InField("crop", options.Check());
+  return problem.ok() ? CheckBox(box) : problem.Message();
+}
+
 bool BoxCropWarp(const Box& box, const CropOptions& options, CropWarp* warp,
                  std::string* error) {
-  std::string problem = options.Check();
-  if (problem.empty()) problem = CheckBox(box);
+  const std::string problem = CheckCrop(options, box);
   if (!problem.empty()) {
     if (error) *error = problem;
     return false;

@@ -28,6 +28,8 @@
 #include <opencv2/imgproc.hpp>
 #include <string>
 
+#include "src/util/option_error.h"
+
 namespace posereg::augment {
 
 // [x1 y1 x2 y2], one-based inclusive pixels, as data::Object::bbox.
@@ -63,8 +65,9 @@ struct CropOptions {
   cv::Scalar border_value = cv::Scalar(104.0, 117.0, 123.0);
   int interpolation = cv::INTER_LINEAR;
 
-  // Empty when valid, else one line naming the field and value.
-  std::string Check() const;
+  // Names the offending field and its value, e.g. {"output_size", " must be
+  // in [1, 16384], got 0"}.
+  util::OptionError Check() const;
 };
 
 // "warp" | "keep_aspect_pad" | "keep_aspect_context"; false otherwise.
@@ -77,6 +80,10 @@ const char* BorderModeName(BorderMode mode);
 // Empty when the box is usable (all four finite, x2 >= x1, y2 >= y1, i.e.
 // at least one pixel each way), else one line naming the box and why.
 std::string CheckBox(const Box& box);
+// Empty when the options (Check()) and the box (CheckBox) can make a crop,
+// else one line: "crop 'output_size' must be in [1, 16384], got 0" or
+// CheckBox's.
+std::string CheckCrop(const CropOptions& options, const Box& box);
 
 // A ready-to-apply crop: the transform and where its content is.
 struct CropWarp {

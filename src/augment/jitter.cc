@@ -69,23 +69,25 @@ std::string RangeText(const JitterRange& r) {
   return s.str();
 }
 
-std::string CheckRange(const char* name, const JitterRange& r) {
+// {name, " range ... <why>"} when the range is not usable, else ok.
+util::OptionError CheckRange(const char* name, const JitterRange& r) {
   std::ostringstream s;
+  s << " range " << RangeText(r);
   if (!std::isfinite(r.min) || !std::isfinite(r.max) ||
       !std::isfinite(r.step)) {
-    s << "jitter '" << name << "' range " << RangeText(r) << " is not finite";
+    s << " is not finite";
   } else if (r.min > r.max) {
-    s << "jitter '" << name << "' range " << RangeText(r) << " has min > max";
+    s << " has min > max";
   } else if (r.step <= 0) {
-    s << "jitter '" << name << "' range " << RangeText(r) << " needs step > 0";
+    s << " needs step > 0";
   } else if (std::abs(r.min) > 180 || std::abs(r.max) > 180) {
-    s << "jitter '" << name << "' range " << RangeText(r)
-      << " leaves [-180, 180] degrees";
+    s << " leaves [-180, 180] degrees";
   } else if ((r.max - r.min) / r.step + 1 > kMaxJitterSamples) {
-    s << "jitter '" << name << "' range " << RangeText(r) << " has more than "
-      << kMaxJitterSamples << " values";
+    s << " has more than " << kMaxJitterSamples << " values";
+  } else {
+    return {};
   }
-  return s.str();
+  return {name, s.str()};
 }
 
 bool Fail(std::string* error, const std::string& message) {
@@ -119,14 +121,14 @@ std::vector<double> JitterRange::Values() const {
   return values;
 }
 
-std::string JitterOptions::Check() const {
-  std::string problem = CheckRange("tilt", tilt);
-  if (problem.empty()) problem = CheckRange("azimuth", azimuth);
-  if (problem.empty() && SampleCount() > kMaxJitterSamples) {
+util::OptionError JitterOptions::Check() const {
+  util::OptionError problem = CheckRange("tilt", tilt);
+  if (problem.ok()) problem = CheckRange("azimuth", azimuth);
+  if (problem.ok() && SampleCount() > kMaxJitterSamples) {
     std::ostringstream s;
-    s << "jitter grid " << ToString() << " has " << SampleCount()
+    s << "grid " << ToString() << " has " << SampleCount()
       << " samples, more than " << kMaxJitterSamples;
-    problem = s.str();
+    problem = {"", s.str()};
   }
   return problem;
 }
@@ -196,8 +198,8 @@ bool ParseJitterOptions(const std::string& text, JitterOptions* options,
                              "' is not min:max:step or a number");
     }
   }
-  const std::string problem = parsed.Check();
-  if (!problem.empty()) return Fail(error, problem);
+  const util::OptionError problem = util::InField("jitter", parsed.Check());
+  if (!problem.ok()) return Fail(error, problem.Message());
   *options = parsed;
   return true;
 }
@@ -334,8 +336,7 @@ bool AzimuthHomography(const data::Viewpoint& viewpoint,
 bool JitterCropWarp(const Box& box, const Eigen::Matrix3d& azimuth_homography,
                     const JitterShift& shift, const CropOptions& options,
                     CropWarp* warp, std::string* error) {
-  std::string problem = options.Check();
-  if (problem.empty()) problem = CheckBox(box);
+  const std::string problem = CheckCrop(options, box);
   if (!problem.empty()) return Fail(error, problem);
   if (!std::isfinite(shift.d_azimuth) || !std::isfinite(shift.d_theta)) {
     return Fail(error, "jitter shift is not finite");
@@ -403,8 +404,9 @@ bool RenderAugmentedCrop(const cv::Mat& image, const data::Object& object,
 AugmentedCropper::AugmentedCropper(const JitterOptions& jitter,
                                    const CropOptions& crop)
     : jitter_(jitter), crop_(crop) {
-  options_error_ = jitter_.Check();
-  if (options_error_.empty()) options_error_ = crop_.Check();
+  util::OptionError problem = util::InField("jitter", jitter_.Check());
+  if (problem.ok()) problem = util::InField("crop", crop_.Check());
+  options_error_ = problem.Message();
   if (options_error_.empty()) shifts_ = EnumerateJitter(jitter_);
 }
 

@@ -48,6 +48,7 @@
 
 #include "src/augment/crop.h"
 #include "src/data/pascal3d_types.h"
+#include "src/util/option_error.h"
 
 namespace posereg::augment {
 
@@ -65,10 +66,11 @@ struct JitterOptions {
   JitterRange azimuth{-2, 2, 0.5};  // d_a, degrees
   bool flip = true;                 // also every sample mirrored
 
-  // Empty when valid, else one line naming the field and value. Ranges need
-  // finite values, min <= max, step > 0, |values| <= 180, and the grid at
-  // most kMaxJitterSamples samples.
-  std::string Check() const;
+  // Names the offending range and its value ({"tilt", " range 3:1:1 has
+  // min > max"}; no field for the grid's size). Ranges need finite values,
+  // min <= max, step > 0, |values| <= 180, and the grid at most
+  // kMaxJitterSamples samples.
+  util::OptionError Check() const;
   // The string form ParseJitterOptions reads, e.g.
   // "tilt=-4:4:1,azimuth=-2:2:0.5,flip=1".
   std::string ToString() const;

@@ -449,9 +449,9 @@ util::OptionError CacheBuildOptions::Check() const {
   SamplingOptions s = sampling;
   s.crop.output_size =
       std::max(1, crop_size > 0 ? crop_size : s.crop.output_size);
-  // The crop and jitter checks name their own options ("crop option
-  // 'context_padding' ...", "jitter 'tilt' range ...").
-  return Error{"", s.Check()};
+  // The crop's fields and the jitter grid by their names in SamplingOptions
+  // ("context_padding must be ...", "jitter 'tilt' range ...").
+  return s.Check();
 }
 
 std::pair<int64_t, int64_t> ShardRange(int64_t n, int index, int count) {

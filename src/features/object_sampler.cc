@@ -114,10 +114,13 @@ bool SamplingOptions::HasAzimuthShifts() const {
   return false;
 }
 
-std::string SamplingOptions::Check() const {
-  std::string problem = crop.Check();
-  if (problem.empty() && mode == AugmentMode::kPoseJitter) {
-    problem = jitter.Check();
+util::OptionError SamplingOptions::Check() const {
+  // The crop's fields under their own names (a command sets them one by
+  // one: --context_padding, --resize, ...); the jitter grid as the field
+  // `jitter` (one --jitter=... sets it whole).
+  util::OptionError problem = crop.Check();
+  if (problem.ok() && mode == AugmentMode::kPoseJitter) {
+    problem = util::InField("jitter", jitter.Check());
   }
   return problem;
 }

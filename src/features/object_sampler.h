@@ -67,8 +67,10 @@ struct SamplingOptions {
   augment::JitterOptions TiltFlipGrid() const;
   // True when the grid has a nonzero azimuth shift.
   bool HasAzimuthShifts() const;
-  // Empty when valid, else one line naming the field and value.
-  std::string Check() const;
+  // Names the offending field and its value: the crop's own fields
+  // ("context_padding"), or "jitter" for the grid ("jitter 'tilt' range
+  // 3:1:1 has min > max").
+  util::OptionError Check() const;
   // The settings as stored in the cache's `augmentation` attribute (keys
   // sorted, so equal settings give equal strings).
   nlohmann::json ToJson() const;

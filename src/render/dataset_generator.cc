@@ -110,9 +110,9 @@ util::OptionError RenderDatasetOptions::Check() const {
                  ": must be jpg or png, got \"" + image_format + "\""};
   if (jpeg_quality < 1 || jpeg_quality > 100)
     return Error{"jpeg_quality", ": must be in [1, 100]"};
-  // The synthesizer's checks name its own settings ("supersample must be
-  // ...").
-  return Error{"", synth.Check()};
+  // The synthesizer's settings by their names in SynthOptions
+  // ("supersample must be ...").
+  return synth.Check();
 }
 
 bool PlanRenderJobs(const RenderDatasetOptions& o, std::vector<RenderJob>* jobs,

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
+#include <sstream>
 
 namespace posereg::render {
 namespace {
@@ -110,24 +111,33 @@ void DrawOccluder(cv::Mat* mask, Random* rng,
 
 }  // namespace
 
-std::string SynthOptions::Check() const {
-  if (width < 16 || height < 16 || width > 4096 || height > 4096)
-    return "image size must be in [16, 4096], got " + std::to_string(width) +
-           " x " + std::to_string(height);
+util::OptionError SynthOptions::Check() const {
+  // {field, " must be in <range>, got <value>"}.
+  auto outside = [](const char* field, const char* range, double value) {
+    std::ostringstream s;
+    s << " must be in " << range << ", got " << value;
+    return util::OptionError{field, s.str()};
+  };
+  if (width < 16 || width > 4096) return outside("width", "[16, 4096]", width);
+  if (height < 16 || height > 4096)
+    return outside("height", "[16, 4096]", height);
   if (supersample < 1 || supersample > 4)
-    return "supersample must be in [1, 4], got " + std::to_string(supersample);
-  if (!(viewport > 0)) return "viewport must be > 0";
-  if (!(fill_min > 0 && fill_min <= fill_max && fill_max <= 2))
-    return "fill range must satisfy 0 < fill_min <= fill_max <= 2";
+    return outside("supersample", "[1, 4]", supersample);
+  if (!(viewport > 0)) return {"viewport", " must be > 0"};
+  if (!(fill_max > 0 && fill_max <= 2))
+    return outside("fill_max", "(0, 2]", fill_max);
+  if (!(fill_min > 0 && fill_min <= fill_max))
+    return outside("fill_min", "(0, fill_max]", fill_min);
   if (!(truncation_probability >= 0 && truncation_probability <= 1))
-    return "truncation probability must be in [0, 1]";
+    return outside("truncation_probability", "[0, 1]", truncation_probability);
   if (!(occlusion_probability >= 0 && occlusion_probability <= 1))
-    return "occlusion probability must be in [0, 1]";
+    return outside("occlusion_probability", "[0, 1]", occlusion_probability);
   if (!(occlusion_flag_fraction > 0 && occlusion_flag_fraction <= 1))
-    return "occlusion flag fraction must be in (0, 1]";
+    return outside("occlusion_flag_fraction", "(0, 1]",
+                   occlusion_flag_fraction);
   if (!(noise_sigma >= 0 && noise_sigma < 1))
-    return "noise sigma must be in [0, 1)";
-  return "";
+    return outside("noise_sigma", "[0, 1)", noise_sigma);
+  return {};
 }
 
 Synthesizer::Synthesizer(std::vector<std::vector<Mesh>> cad,

@@ -14,6 +14,7 @@
 #include "src/render/mesh.h"
 #include "src/render/rasterizer.h"
 #include "src/render/viewpoint_sampler.h"
+#include "src/util/option_error.h"
 
 namespace posereg::render {
 
@@ -39,8 +40,9 @@ struct SynthOptions {
   double occlusion_flag_fraction = 0.15;
   double noise_sigma = 0.01;  // sensor noise, fraction of full scale
 
-  // Empty when valid, else a one-line message naming the field.
-  std::string Check() const;
+  // Names the offending field and its value, e.g. {"supersample", " must be
+  // in [1, 4], got 9"}.
+  util::OptionError Check() const;
 };
 
 struct SynthSample {

@@ -235,9 +235,8 @@ std::unique_ptr<Predictor> Predictor::Create(const PredictorOptions& options,
               : cv::Scalar(pre.mean[0], pre.mean[1], pre.mean[2]);
     }
   }
-  why = p->crop_.Check();
-  if (!why.empty()) {
-    *error = "crop options: " + why;
+  if (const util::OptionError crop = p->crop_.Check(); !crop.ok()) {
+    *error = "crop options: " + crop.Message();
     return nullptr;
   }
 

@@ -25,6 +25,14 @@ struct OptionError {
   std::string Message() const { return field + problem; }
 };
 
+// `inner`, the error of an options struct held in field `field` of another,
+// as the holder's error: {"tilt", " range 3:1:1 has min > max"} in field
+// "jitter" is {"jitter", " 'tilt' range 3:1:1 has min > max"}, and
+// {"", "grid ... too large"} is {"jitter", " grid ... too large"}. For a
+// held struct set by one flag as a whole (fields of a held struct that the
+// command sets one by one pass through under their own names instead).
+OptionError InField(const std::string& field, const OptionError& inner);
+
 // For callers that report errors as one line: true when `result` is ok,
 // else false with *error = result.Message().
 bool OptionsValid(const OptionError& result, std::string* error);

@@ -235,13 +235,13 @@ TEST(CropBoxTest, RejectsDegenerateBoxesAndBadOptions) {
   EXPECT_FALSE(CropBox(cv::Mat(), {1, 1, 5, 5}, options, &other, &error));
   // Options.
   options.output_size = 0;
-  EXPECT_NE(options.Check().find("output_size"), std::string::npos);
+  EXPECT_EQ(options.Check().field, "output_size");
   EXPECT_FALSE(CropBox(image, {1, 1, 5, 5}, options, &other, &error));
   options.output_size = 224;
   options.context_padding = -0.1;
-  EXPECT_NE(options.Check().find("context_padding"), std::string::npos);
+  EXPECT_EQ(options.Check().field, "context_padding");
   options.context_padding = 0.1;
-  EXPECT_EQ(options.Check(), "");
+  EXPECT_TRUE(options.Check().ok()) << options.Check().Message();
 }
 
 TEST(CropOptionsTest, ParsesModeNames) {

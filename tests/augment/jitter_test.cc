@@ -66,7 +66,7 @@ data::CadModel RandomCad(std::mt19937_64* rng, int n) {
 
 TEST(JitterGridTest, DefaultGridIs9x9x2InDocumentedOrder) {
   const JitterOptions options;
-  EXPECT_EQ(options.Check(), "");
+  EXPECT_TRUE(options.Check().ok()) << options.Check().Message();
   const std::vector<JitterShift> shifts = EnumerateJitter(options);
   ASSERT_EQ(shifts.size(), 162u);
   EXPECT_EQ(options.SampleCount(), 162);

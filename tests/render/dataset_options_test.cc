@@ -21,11 +21,15 @@ TEST(RenderDatasetOptionsCheckTest, NamesTheField) {
   bad = o;
   bad.classes = {12};
   EXPECT_EQ(bad.Check().Message(), "classes: unknown class id 12");
-  // The synthesizer's own settings: no field of this struct.
+  // The synthesizer's settings, by their names in SynthOptions.
   bad = o;
   bad.synth.supersample = 9;
-  EXPECT_EQ(bad.Check().field, "");
+  EXPECT_EQ(bad.Check().field, "supersample");
   EXPECT_EQ(bad.Check().Message(), "supersample must be in [1, 4], got 9");
+  bad = o;
+  bad.synth.truncation_probability = 2;
+  EXPECT_EQ(bad.Check().Message(),
+            "truncation_probability must be in [0, 1], got 2");
 }
 
 }  // namespace
