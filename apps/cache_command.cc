@@ -84,74 +84,65 @@ void CacheCommandOptions::AddFlags(FlagTable* flags) {
   flags->SetsField("prefetch", "prefetch_batches");
 }
 
-bool CacheCommandOptions::ToBuildOptions(features::CacheBuildOptions* o,
-                                         std::string* error) const {
-  o->dataset = dataset;
-  o->split = split;
-  o->filter = filter;
-  if (!ParseClasses(classes, &o->class_ids, error)) return false;
-  o->model = model;
-  o->layer = layer;
-  o->out = out;
-  features::SamplingOptions& s = o->sampling;
+std::string CacheCommandOptions::Check(
+    features::CacheBuildOptions* resolved) const {
+  features::CacheBuildOptions o;
+  std::string error;
+  o.dataset = dataset;
+  o.split = split;
+  o.filter = filter;
+  if (!ParseClasses(classes, &o.class_ids, &error)) return error;
+  o.model = model;
+  o.layer = layer;
+  o.out = out;
+  features::SamplingOptions& s = o.sampling;
   if (!features::ParseAugmentMode(augment, &s.mode)) {
-    *error =
-        "--augment='" + augment + "' is not one of none, flip, pose_jitter";
-    return false;
+    return "--augment='" + augment + "' is not one of none, flip, pose_jitter";
   }
-  if (!augment::ParseJitterOptions(jitter, &s.jitter, error)) {
-    *error = "--jitter: " + *error;
-    return false;
-  }
+  if (!augment::ParseJitterOptions(jitter, &s.jitter, &error))
+    return "--jitter: " + error;
   if (jitter != "default" && s.mode != features::AugmentMode::kPoseJitter) {
-    *error =
-        "--jitter is only used with --augment=pose_jitter (got --augment=" +
-        augment + ")";
-    return false;
+    return "--jitter is only used with --augment=pose_jitter (got --augment=" +
+           augment + ")";
   }
   if (!features::ParseNoAzimuthPolicy(no_azimuth, &s.no_azimuth)) {
-    *error = "--no_azimuth='" + no_azimuth + "' is not tilt_flip or skip";
-    return false;
+    return "--no_azimuth='" + no_azimuth + "' is not tilt_flip or skip";
   }
   s.crop.context_padding = ContextPaddingFor(context_padding, model);
   if (!augment::ParseResizeMode(resize, &s.crop.resize)) {
-    *error = "--resize='" + resize +
-             "' is not warp, keep_aspect_pad or keep_aspect_context";
-    return false;
+    return "--resize='" + resize +
+           "' is not warp, keep_aspect_pad or keep_aspect_context";
   }
   if (!augment::ParseBorderMode(border, &s.crop.border)) {
-    *error = "--border='" + border + "' is not replicate or constant";
-    return false;
+    return "--border='" + border + "' is not replicate or constant";
   }
-  o->crop_size = crop_size;
-  o->batch_size = batch_size;
-  o->prefetch_batches = prefetch;
-  o->shard_index = shard_index;
-  o->num_shards = num_shards;
-  o->float16 = float16;
-  o->max_batches = max_batches;
-  o->threads = Common().threads;
-  o->show_progress = !Common().quiet;
+  o.crop_size = crop_size;
+  o.batch_size = batch_size;
+  o.prefetch_batches = prefetch;
+  o.shard_index = shard_index;
+  o.num_shards = num_shards;
+  o.float16 = float16;
+  o.max_batches = max_batches;
+  o.threads = Common().threads;
+  o.show_progress = !Common().quiet;
   // The options alone, then against the model file (its layers and input
   // size), so that a mismatch names the flag too.
-  util::OptionError problem = o->Check();
-  if (problem.ok()) problem = features::CheckModelMatches(*o);
-  *error = FlagsExplain(*this, problem);
-  return error->empty();
-}
-
-std::string CacheCommandOptions::Check() const {
-  return ConversionError(*this, &CacheCommandOptions::ToBuildOptions);
+  util::OptionError problem = o.Check();
+  if (problem.ok()) problem = features::CheckModelMatches(o);
+  error = FlagsExplain(*this, problem);
+  if (error.empty() && resolved != nullptr) *resolved = o;
+  return error;
 }
 
 namespace {
 
 int RunCache(int argc, char** argv) {
   CacheCommandOptions command;
-  ParseCommandOptions("cache", argc, argv, &command);
   features::CacheBuildOptions options;
+  if (const int status =
+          ParseAndCheckCommandOptions("cache", argc, argv, &command, &options))
+    return status;
   std::string error;
-  if (!command.ToBuildOptions(&options, &error)) return Fail("cache: " + error);
   features::CacheBuildReport report;
   bool ok;
   {

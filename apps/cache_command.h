@@ -38,12 +38,10 @@ struct CacheCommandOptions {
   std::string report_json;
 
   void AddFlags(FlagTable* flags);
-  // The library's options (src/features/cache_builder.h), checked; false
-  // with *error, one line naming the flag.
-  bool ToBuildOptions(features::CacheBuildOptions* build,
-                      std::string* error) const;
-  // Empty when the options can run, else ToBuildOptions' error.
-  std::string Check() const;
+  // Empty when the options can run, else one line naming the flag; then
+  // *resolved, when given, is the library's options
+  // (src/features/cache_builder.h) they stand for.
+  std::string Check(features::CacheBuildOptions* resolved = nullptr) const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
   // "cache" and the flags that differ from the defaults.
   std::vector<std::string> ToArgs() const {

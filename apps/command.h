@@ -61,31 +61,22 @@ FlagTable ParseCommandOptions(const std::string& command_name, int argc,
   return flags;
 }
 
-// The error of converting `command` (an options struct) to its library's
-// options with `convert` (bool (Command::*)(Library*, std::string* error)
-// const), empty when it converts: the Check() of a command whose conversion
-// is where its options are checked.
-template <typename Command, typename Library>
-std::string ConversionError(const Command& command,
-                            bool (Command::*convert)(Library*, std::string*)
-                                const) {
-  Library unused;
-  std::string error;
-  (command.*convert)(&unused, &error);
-  return error;
-}
-
 // Prints "posereg: <message>" to stderr and returns the exit code 1; for
 // commands to report bad input in one line.
 int Fail(const std::string& message);
 
 // ParseCommandOptions, then the options' Check(): 0 when they can run, else
-// Fail("<command>: " + its error line) (exit code 1).
-template <typename Options>
+// Fail("<command>: " + its error line) (exit code 1). A command whose
+// options convert to a library's options struct passes that too
+// (`resolved`): its Check(Library* resolved) is where they are converted
+// and checked, once, and fills it when they can run.
+template <typename Options, typename... Resolved>
 int ParseAndCheckCommandOptions(const std::string& command_name, int argc,
-                                char** argv, Options* options) {
+                                char** argv, Options* options,
+                                Resolved*... resolved) {
+  static_assert(sizeof...(Resolved) <= 1, "at most one resolved struct");
   ParseCommandOptions(command_name, argc, argv, options);
-  const std::string error = options->Check();
+  const std::string error = options->Check(resolved...);
   return error.empty() ? 0 : Fail(command_name + ": " + error);
 }
 

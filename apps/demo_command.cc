@@ -138,25 +138,27 @@ int RunDemo(int argc, char** argv) {
   if (!util::MakeDirectories(out, &error)) return Fail("demo: " + error);
   const std::string data = out + "/data";
   // Every step is a command's options struct, run as a child (ToArgs).
-  auto render = [&](int per_class, const std::string& sampler,
+  using render::SamplerKind;
+  auto render = [&](int per_class, SamplerKind sampler,
                     const std::string& split, const std::string& source,
                     uint64_t seed) {
     RenderCommandOptions o;
-    o.out = data;
     o.classes = scale.classes;
-    o.images_per_class = per_class;
-    o.sampler = sampler;
-    o.size = 128;
-    o.split = split;
-    o.source = source;
-    o.seed = seed;
+    o.render.out_dir = data;
+    o.render.images_per_class = per_class;
+    o.render.sampler = sampler;
+    o.render.synth.width = 128;  // --size
+    o.render.split = split;
+    o.render.source = source;
+    o.render.seed = seed;
     return o;
   };
-  RenderCommandOptions render_test =
-      render(scale.test_per_class, "real", "val", "pascal", /*seed=*/3);
+  RenderCommandOptions render_test = render(
+      scale.test_per_class, SamplerKind::kReal, "val", "pascal", /*seed=*/3);
   if (!pose_list.empty()) {
-    render_test.pose_list = pose_list;
-    render_test.images_per_class = RenderCommandOptions().images_per_class;
+    render_test.render.pose_list = pose_list;
+    render_test.render.images_per_class =
+        render::RenderDatasetOptions().images_per_class;
   }
   auto cache = [&](const std::string& split, const std::string& filter,
                    const std::string& model_path, const std::string& augment,
@@ -223,14 +225,18 @@ int RunDemo(int argc, char** argv) {
   };
   std::vector<Step> steps = {
       {"render training images (real-like poses)",
-       render(scale.train_per_class, "real", "train", "imagenet", 1).ToArgs()},
+       render(scale.train_per_class, SamplerKind::kReal, "train", "imagenet", 1)
+           .ToArgs()},
       {"render a uniformly sampled set",
-       render(scale.uniform_per_class, "uniform", "train", "synthetic", 2)
+       render(scale.uniform_per_class, SamplerKind::kUniform, "train",
+              "synthetic", 2)
            .ToArgs()},
       {"render a validation set (real-like poses, other objects)",
-       render(scale.val_per_class, "real", "val", "imagenet", 4).ToArgs()},
+       render(scale.val_per_class, SamplerKind::kReal, "val", "imagenet", 4)
+           .ToArgs()},
       {"render a fine-tuning set (real-like poses)",
-       render(scale.finetune_per_class, "real", "train", "finetune", 5)
+       render(scale.finetune_per_class, SamplerKind::kReal, "train", "finetune",
+              5)
            .ToArgs()},
       {pose_list.empty()
            ? "render the test set (real-like poses)"

@@ -80,8 +80,8 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   }
 }
 
-bool FinetuneCommandOptions::Resolve(train::FinetuneOptions* options,
-                                     std::string* error) const {
+std::string FinetuneCommandOptions::Check(
+    train::FinetuneOptions* resolved) const {
   train::FinetuneOptions o = finetune;
   o.context_padding = ContextPaddingFor(context_padding, o.model);
   o.class_ids.clear();
@@ -90,33 +90,25 @@ bool FinetuneCommandOptions::Resolve(train::FinetuneOptions* options,
     std::string name;
     while (std::getline(ss, name, ',')) {
       const int id = data::Pascal3dClassId(name);
-      if (id < 0) {
-        *error = "--classes: '" + name + "' is not a PASCAL3D+ category";
-        return false;
-      }
+      if (id < 0)
+        return "--classes: '" + name + "' is not a PASCAL3D+ category";
       o.class_ids.push_back(id);
     }
   }
-  if (const util::OptionError problem = o.Check(); !problem.ok()) {
-    *error = FlagsExplain(*this, problem);
-    return false;
-  }
-  *options = o;
-  return true;
-}
-
-std::string FinetuneCommandOptions::Check() const {
-  return ConversionError(*this, &FinetuneCommandOptions::Resolve);
+  const std::string error = FlagsExplain(*this, o.Check());
+  if (error.empty() && resolved != nullptr) *resolved = o;
+  return error;
 }
 
 namespace {
 
 int RunFinetune(int argc, char** argv) {
   FinetuneCommandOptions command;
-  ParseCommandOptions("finetune", argc, argv, &command);
   train::FinetuneOptions o;
+  if (const int status =
+          ParseAndCheckCommandOptions("finetune", argc, argv, &command, &o))
+    return status;
   std::string error;
-  if (!command.Resolve(&o, &error)) return Fail("finetune: " + error);
   train::FinetuneResult result;
   bool ok;
   {

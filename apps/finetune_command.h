@@ -15,16 +15,15 @@ namespace posereg::apps {
 
 struct FinetuneCommandOptions {
   // Every setting but the two below; finetune.class_ids and
-  // finetune.context_padding come from them (Resolve).
+  // finetune.context_padding come from them (Check).
   train::FinetuneOptions finetune;
   std::string classes = "all";
   std::optional<double> context_padding;  // unset: the model's
 
   void AddFlags(FlagTable* flags);
-  // The library's options, or false with *error naming the flag.
-  bool Resolve(train::FinetuneOptions* options, std::string* error) const;
-  // Empty when the options can run, else Resolve's error.
-  std::string Check() const;
+  // Empty when the options can run, else one line naming the flag; then
+  // *resolved, when given, is the library's options they stand for.
+  std::string Check(train::FinetuneOptions* resolved = nullptr) const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
   // "finetune" and the flags that differ from the defaults.
   std::vector<std::string> ToArgs() const {

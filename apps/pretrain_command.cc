@@ -17,133 +17,100 @@ namespace posereg::apps {
 namespace {
 
 struct PretrainCommandOptions {
-  std::string out;
-  uint64_t seed = 1;
-  std::string arch;
-  std::string target = "viewpoint";
-  int view_bins = 24;
-  int elevation_bins = 8;
-  int theta_bins = 6;
-  int cad_per_class = 8;
-  uint64_t cad_seed = 1001;
-  int render_size = 128;
-  int supersample = 2;
-  double uniform_fraction = 0.5;
-  double occlusion = 0.2;
-  double truncation = 0.1;
-  std::string backgrounds;
-  double context_padding = 0.1;
-  double box_shift = 0.05;
-  double box_scale = 0.1;
-  double flip = 0.5;
-  int render_threads = 1;
-  int epochs = 20;
-  int images_per_epoch = 12800;
-  int val_images = 1920;
-  int batch_size = 64;
-  std::string optimizer = "adam";
-  double learning_rate = 1e-3;
-  std::string schedule = "step:8:0.3";
-  double dropout = 0;
-  int warmup_steps = 100;
-  double momentum = 0.9;
-  double weight_decay = 0;
-  std::string checkpoint;
-  std::string log_csv;
-  std::string steps_csv;
-  std::string curves;
+  // Every setting, its initial value the default; an empty
+  // pretrain.architecture is data/arch/vggm_small.json (Check).
+  train::PretrainOptions pretrain;
   bool plot_only = false;
-  int checkpoint_every = 100;
-  int log_every = 20;
-  int64_t max_steps = 0;
 
   void AddFlags(FlagTable* flags);
-  // The library's options (paths resolved), or false with *error naming the
-  // flag.
-  bool ToPretrainOptions(train::PretrainOptions* options,
-                         std::string* error) const;
-  // Empty when the options can run, else ToPretrainOptions' error.
-  std::string Check() const;
+  // Empty when the options can run, else one line naming the flag; then
+  // *resolved, when given, is the library's options with the architecture
+  // and the paths that default from --out filled in.
+  std::string Check(train::PretrainOptions* resolved = nullptr) const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
 
 void PretrainCommandOptions::AddFlags(FlagTable* flags) {
-  AddSharedFlag(flags, "out", &out);
-  AddSharedFlag(flags, "seed", &seed);
-  flags->Add("arch", &arch,
+  train::PretrainOptions& o = pretrain;
+  AddSharedFlag(flags, "out", &o.out);
+  AddSharedFlag(flags, "seed", &o.seed);
+  flags->Add("arch", &o.architecture,
              "Architecture JSON; its last inner_product layer is resized to "
              "the number of classes (default: data/arch/vggm_small.json of "
              "the current directory, else of the source tree)");
-  flags->Add("target", &target,
-             "Classification target: instance (CAD instance across all "
-             "categories, 12 x cad_per_class classes), instance_view (CAD "
-             "instance x azimuth bin, 12 x cad_per_class x view_bins), "
-             "category (12) or viewpoint (category, then that category's "
-             "azimuth, elevation and theta bins, as Render for CNN)");
-  flags->Add("view_bins", &view_bins,
+  AddEnumFlag(flags, "target", &o.target, train::ParsePretrainTarget,
+              train::PretrainTargetName,
+              "instance, instance_view, category, viewpoint",
+              "Classification target: instance (CAD instance across all "
+              "categories, 12 x cad_per_class classes), instance_view (CAD "
+              "instance x azimuth bin, 12 x cad_per_class x view_bins), "
+              "category (12) or viewpoint (category, then that category's "
+              "azimuth, elevation and theta bins, as Render for CNN)");
+  flags->Add("view_bins", &o.view_bins,
              "instance_view, viewpoint: azimuth bins (of 360 / n degrees, bin "
              "0 centred on azimuth 0)");
-  flags->Add("elevation_bins", &elevation_bins,
+  flags->Add("elevation_bins", &o.elevation_bins,
              "viewpoint: elevation bins over [-30, 90) degrees");
-  flags->Add("theta_bins", &theta_bins,
+  flags->Add("theta_bins", &o.theta_bins,
              "viewpoint: in-plane rotation bins over [-30, 30) degrees");
-  flags->Add("cad_per_class", &cad_per_class,
+  flags->Add("cad_per_class", &o.cad_per_class,
              "Procedural CAD instances per class");
-  flags->Add("cad_seed", &cad_seed,
+  flags->Add("cad_seed", &o.cad_seed,
              "Seed of the procedural CAD instances (posereg render uses 1)");
-  flags->Add("render_size", &render_size,
+  flags->Add("render_size", &o.render_size,
              "Side of the rendered image the object box is cropped from");
-  flags->Add("supersample", &supersample,
+  flags->Add("supersample", &o.supersample,
              "Anti-aliasing samples per pixel side");
-  flags->Add("uniform_fraction", &uniform_fraction,
+  flags->Add("uniform_fraction", &o.uniform_fraction,
              "Share of viewpoints from the uniform sampler (the rest from "
              "the real-like sampler)");
-  flags->Add("occlusion", &occlusion, "Probability of occluders");
-  flags->Add("truncation", &truncation, "Probability of truncation");
-  flags->Add("backgrounds", &backgrounds,
+  flags->Add("occlusion", &o.occlusion_probability, "Probability of occluders");
+  flags->Add("truncation", &o.truncation_probability,
+             "Probability of truncation");
+  flags->Add("backgrounds", &o.backgrounds_dir,
              "Directory of background photos (default: procedural clutter)");
-  flags->Add("context_padding", &context_padding,
+  flags->Add("context_padding", &o.context_padding,
              "Box context on each side, fraction of the box (use the same "
              "in posereg cache)");
-  flags->Add("box_shift", &box_shift,
+  flags->Add("box_shift", &o.box_shift,
              "Training crops: random box centre shift, fraction of its size");
-  flags->Add("box_scale", &box_scale,
+  flags->Add("box_scale", &o.box_scale,
              "Training crops: box size times exp(U(-s, s))");
-  flags->Add("flip", &flip, "Probability of a horizontal flip");
-  flags->Add("render_threads", &render_threads,
+  flags->Add("flip", &o.flip_probability, "Probability of a horizontal flip");
+  flags->Add("render_threads", &o.render_threads,
              "Threads rendering the next batch while the network trains "
              "(network threads: --threads)");
-  flags->Add("epochs", &epochs, "Epochs");
-  flags->Add("images_per_epoch", &images_per_epoch,
+  flags->Add("epochs", &o.epochs, "Epochs");
+  flags->Add("images_per_epoch", &o.images_per_epoch,
              "Fresh renders per epoch (a multiple of batch_size)");
-  flags->Add("val_images", &val_images,
+  flags->Add("val_images", &o.val_images,
              "Held-out renders (balanced over the 12 categories)");
-  flags->Add("batch_size", &batch_size, "Mini-batch size");
-  flags->Add("optimizer", &optimizer, "adam or sgd (with momentum)");
-  flags->Add("learning_rate", &learning_rate, "Base learning rate");
-  flags->Add("schedule", &schedule,
+  flags->Add("batch_size", &o.batch_size, "Mini-batch size");
+  flags->Add("optimizer", &o.optimizer, "adam or sgd (with momentum)");
+  flags->Add("learning_rate", &o.learning_rate, "Base learning rate");
+  flags->Add("schedule", &o.schedule,
              "Rate per epoch: constant | inverse | step:<n>:<gamma>");
-  flags->Add("dropout", &dropout,
+  flags->Add("dropout", &o.dropout,
              "Ratio of every dropout layer (negative: the architecture's)");
-  flags->Add("warmup_steps", &warmup_steps,
+  flags->Add("warmup_steps", &o.warmup_steps,
              "Linear ramp of the rate over the first steps");
-  flags->Add("momentum", &momentum, "SGD momentum");
-  flags->Add("weight_decay", &weight_decay, "L2 weight decay on weights");
-  flags->Add("checkpoint", &checkpoint,
+  flags->Add("momentum", &o.momentum, "SGD momentum");
+  flags->Add("weight_decay", &o.weight_decay, "L2 weight decay on weights");
+  flags->Add("checkpoint", &o.checkpoint,
              "Checkpoint file (default: <out>.ckpt.h5); an existing one is "
              "resumed");
-  flags->Add("log_csv", &log_csv, "Per-epoch log (default: <out>.log.csv)");
-  flags->Add("steps_csv", &steps_csv,
+  flags->Add("log_csv", &o.log_csv, "Per-epoch log (default: <out>.log.csv)");
+  flags->Add("steps_csv", &o.steps_csv,
              "Per-log_every-steps log (default: <out>.steps.csv)");
-  flags->Add("curves", &curves,
+  flags->Add("curves", &o.curves_png,
              "Training curves PNG (default: <out>.curves.png)");
   flags->Add("plot_only", &plot_only,
              "Only redraw the curves PNG from the logs of --out (e.g. of a "
              "run in progress) and exit");
-  flags->Add("checkpoint_every", &checkpoint_every,
+  flags->Add("checkpoint_every", &o.checkpoint_every,
              "Steps between checkpoints (also at every epoch end)");
-  flags->Add("log_every", &log_every, "Steps per row of the steps log");
-  flags->Add("max_steps", &max_steps,
+  flags->Add("log_every", &o.log_every, "Steps per row of the steps log");
+  flags->Add("max_steps", &o.max_steps,
              "Stop after this many steps in this run, with a checkpoint to "
              "resume from (0: no limit)");
   flags->SetsField("arch", "architecture");
@@ -154,86 +121,34 @@ void PretrainCommandOptions::AddFlags(FlagTable* flags) {
   flags->SetsField("curves", "curves_png");
 }
 
-bool PretrainCommandOptions::ToPretrainOptions(train::PretrainOptions* options,
-                                               std::string* error) const {
-  train::PretrainOptions& o = *options;
-  o = train::PretrainOptions();
-  o.architecture = arch;
+std::string PretrainCommandOptions::Check(
+    train::PretrainOptions* resolved) const {
+  train::PretrainOptions o = pretrain;
   if (o.architecture.empty()) {
     o.architecture = "data/arch/vggm_small.json";
     if (!util::FileExists(o.architecture))
       o.architecture = std::string(POSEREG_SOURCE_DIR) + "/" + o.architecture;
   }
-  if (!util::FileExists(o.architecture)) {
-    *error = "--arch: file '" + o.architecture + "' not found";
-    return false;
-  }
-  if (!train::ParsePretrainTarget(target, &o.target)) {
-    *error = "--target: unknown value '" + target +
-             "' (instance, instance_view, category, viewpoint)";
-    return false;
-  }
-  o.out = out;
-  o.checkpoint = checkpoint;
-  o.log_csv = log_csv;
-  o.steps_csv = steps_csv;
-  o.curves_png = curves;
-  o.cad_per_class = cad_per_class;
-  o.view_bins = view_bins;
-  o.elevation_bins = elevation_bins;
-  o.theta_bins = theta_bins;
-  o.cad_seed = cad_seed;
-  o.render_size = render_size;
-  o.supersample = supersample;
-  o.uniform_fraction = uniform_fraction;
-  o.occlusion_probability = occlusion;
-  o.truncation_probability = truncation;
-  o.backgrounds_dir = backgrounds;
-  o.context_padding = context_padding;
-  o.box_shift = box_shift;
-  o.box_scale = box_scale;
-  o.flip_probability = flip;
-  o.render_threads = render_threads;
-  o.epochs = epochs;
-  o.images_per_epoch = images_per_epoch;
-  o.val_images = val_images;
-  o.batch_size = batch_size;
-  o.optimizer = optimizer;
-  o.learning_rate = learning_rate;
-  o.schedule = schedule;
-  o.warmup_steps = warmup_steps;
-  o.dropout = dropout;
-  o.momentum = momentum;
-  o.weight_decay = weight_decay;
-  o.seed = seed;
-  o.checkpoint_every = checkpoint_every;
-  o.log_every = log_every;
-  o.max_steps = max_steps;
+  if (!util::FileExists(o.architecture))
+    return "--arch: file '" + o.architecture + "' not found";
   o.show_progress = !Common().quiet;
   o.ResolvePaths();
-  if (const util::OptionError problem = o.Check(); !problem.ok()) {
-    *error = FlagsExplain(*this, problem);
-    return false;
-  }
-  return true;
-}
-
-std::string PretrainCommandOptions::Check() const {
-  return ConversionError(*this, &PretrainCommandOptions::ToPretrainOptions);
+  const std::string error = FlagsExplain(*this, o.Check());
+  if (error.empty() && resolved != nullptr) *resolved = o;
+  return error;
 }
 
 int RunPretrain(int argc, char** argv) {
   PretrainCommandOptions cmd;
+  train::PretrainOptions o;
   if (const int status =
-          ParseAndCheckCommandOptions("pretrain", argc, argv, &cmd))
+          ParseAndCheckCommandOptions("pretrain", argc, argv, &cmd, &o))
     return status;
   if (Common().threads < 0)
     return Fail("pretrain: --threads must be >= 0, got " +
                 std::to_string(Common().threads));
   if (Common().threads > 0) omp_set_num_threads(Common().threads);
-  train::PretrainOptions o;
   std::string error;
-  cmd.ToPretrainOptions(&o, &error);  // checked
   if (cmd.plot_only) {
     std::vector<train::PretrainEpochStats> epochs;
     std::vector<train::PretrainStepLog> steps;

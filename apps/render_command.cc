@@ -19,52 +19,56 @@
 namespace posereg::apps {
 
 void RenderCommandOptions::AddFlags(FlagTable* flags) {
-  flags->Add("out", &out, "Output dataset directory (PASCAL3D+ layout)");
+  render::RenderDatasetOptions& o = render;
+  flags->Add("out", &o.out_dir, "Output dataset directory (PASCAL3D+ layout)");
   flags->Add("classes", &classes,
              "Comma-separated class names, or 'all' for the 12 classes");
-  flags->Add("images_per_class", &images_per_class,
+  flags->Add("images_per_class", &o.images_per_class,
              "Images to render per class");
-  flags->Add("sampler", &sampler,
-             "Viewpoint sampler: real (PASCAL3D+-shaped priors) or uniform "
-             "(Render-for-CNN style)");
-  flags->Add("pose_list", &pose_list,
+  AddEnumFlag(flags, "sampler", &o.sampler, render::ParseSamplerKind,
+              render::SamplerKindName, "real, uniform",
+              "Viewpoint sampler: real (PASCAL3D+-shaped priors) or uniform "
+              "(Render-for-CNN style)");
+  flags->Add("pose_list", &o.pose_list,
              "CSV of poses to render (header: class, azimuth_deg, "
              "elevation_deg, theta_deg [, voc_image_id, object_index]); one "
              "image per row; overrides --sampler and --images_per_class");
-  flags->Add("size", &size, "Image width and height in pixels");
-  flags->Add("seed", &seed, "Seed of poses, appearance and backgrounds");
-  flags->Add("cad_seed", &cad_seed, "Seed of the procedural CAD models");
-  flags->Add("cad_per_class", &cad_per_class,
+  flags->Add("size", &o.synth.width, "Image width and height in pixels");
+  flags->Add("seed", &o.seed, "Seed of poses, appearance and backgrounds");
+  flags->Add("cad_seed", &o.cad_seed, "Seed of the procedural CAD models");
+  flags->Add("cad_per_class", &o.cad_per_class,
              "CAD instances per class (CAD/<cls>/NN.off)");
-  flags->Add("split", &split,
+  flags->Add("split", &o.split,
              "Split name: ids are <split>_<source>_<cls>_NNNNNN (with "
              "--pose_list: <split>_<source>_<cls>_<voc_image_id>_"
              "<object_index>) and go to Image_sets/<cls>_<source>_<split>.txt");
-  flags->Add("source", &source,
+  flags->Add("source", &o.source,
              "Folder suffix: Annotations/<cls>_<source>/ (imagenet matches "
              "the per-class ImageNet split files)");
-  flags->Add("backgrounds", &backgrounds,
+  flags->Add("backgrounds", &o.backgrounds_dir,
              "Directory of background photos (default: procedural clutter)");
-  flags->Add("supersample", &supersample,
+  flags->Add("supersample", &o.synth.supersample,
              "Anti-aliasing: s x s samples per pixel (1-4)");
-  flags->Add("viewport", &viewport, "PASCAL3D+ viewport M recorded and used");
-  flags->Add("fill_min", &fill_min,
+  flags->Add("viewport", &o.synth.viewport,
+             "PASCAL3D+ viewport M recorded and used");
+  flags->Add("fill_min", &o.synth.fill_min,
              "Smallest object size (bounding sphere / side)");
-  flags->Add("fill_max", &fill_max,
+  flags->Add("fill_max", &o.synth.fill_max,
              "Largest object size (bounding sphere / side)");
-  flags->Add("truncation", &truncation,
+  flags->Add("truncation", &o.synth.truncation_probability,
              "Probability of moving the object partly out of the image");
-  flags->Add("occlusion", &occlusion,
+  flags->Add("occlusion", &o.synth.occlusion_probability,
              "Probability of drawing occluders over the object");
   flags->Add(
-      "occlusion_flag_fraction", &occlusion_flag_fraction,
+      "occlusion_flag_fraction", &o.synth.occlusion_flag_fraction,
       "Set `occluded` when at least this fraction of the mask is covered");
-  flags->Add("noise", &noise, "Sensor noise (fraction of full scale)");
-  flags->Add("image_format", &image_format, "jpg or png");
-  flags->Add("jpeg_quality", &jpeg_quality, "JPEG quality");
-  flags->Add("write_masks", &write_masks,
+  flags->Add("noise", &o.synth.noise_sigma,
+             "Sensor noise (fraction of full scale)");
+  flags->Add("image_format", &o.image_format, "jpg or png");
+  flags->Add("jpeg_quality", &o.jpeg_quality, "JPEG quality");
+  flags->Add("write_masks", &o.write_masks,
              "Also write Masks/<cls>_<source>/<id>.png");
-  flags->Add("overwrite", &overwrite,
+  flags->Add("overwrite", &o.overwrite,
              "Re-render images whose annotation exists (default: resume)");
   flags->Add("contact_sheet", &contact_sheet,
              "Write a PNG grid of samples per class with the CAD wireframe "
@@ -76,7 +80,11 @@ void RenderCommandOptions::AddFlags(FlagTable* flags) {
              "Contact sheet columns (samples per class)");
   flags->Add("sheet_cell", &sheet_cell, "Contact sheet cell size in pixels");
   flags->SetsField("out", "out_dir");
+  flags->SetsField("size", "width");
   flags->SetsField("backgrounds", "backgrounds_dir");
+  flags->SetsField("truncation", "truncation_probability");
+  flags->SetsField("occlusion", "occlusion_probability");
+  flags->SetsField("noise", "noise_sigma");
 }
 
 namespace {
@@ -111,58 +119,23 @@ bool WritePng(const std::string& path, const cv::Mat& image,
 
 }  // namespace
 
-bool RenderCommandOptions::ToDatasetOptions(
-    render::RenderDatasetOptions* options, std::string* error) const {
-  render::RenderDatasetOptions& o = *options;
-  o = render::RenderDatasetOptions();
-  if (!ParseClasses(classes, &o.classes, error)) return false;
-  o.out_dir = out;
-  o.images_per_class = images_per_class;
-  if (!render::ParseSamplerKind(sampler, &o.sampler)) {
-    *error = "--sampler: must be real or uniform, got \"" + sampler + "\"";
-    return false;
-  }
-  o.pose_list = pose_list;
-  o.split = split;
-  o.source = source;
-  o.seed = seed;
-  o.cad_seed = cad_seed;
-  o.cad_per_class = cad_per_class;
-  o.backgrounds_dir = backgrounds;
-  o.image_format = image_format;
-  o.jpeg_quality = jpeg_quality;
-  o.write_masks = write_masks;
-  o.overwrite = overwrite;
+std::string RenderCommandOptions::Check(
+    render::RenderDatasetOptions* resolved) const {
+  render::RenderDatasetOptions o = render;
+  std::string error;
+  if (!ParseClasses(classes, &o.classes, &error)) return error;
+  o.synth.height = o.synth.width;  // square images
   o.threads = Common().threads;
   o.show_progress = !Common().quiet;
-  o.synth.width = o.synth.height = size;
-  o.synth.supersample = supersample;
-  o.synth.viewport = viewport;
-  o.synth.fill_min = fill_min;
-  o.synth.fill_max = fill_max;
-  o.synth.truncation_probability = truncation;
-  o.synth.occlusion_probability = occlusion;
-  o.synth.occlusion_flag_fraction = occlusion_flag_fraction;
-  o.synth.noise_sigma = noise;
-
-  if (o.out_dir.empty() && contact_sheet.empty()) {
-    *error = "--out: required (or --contact_sheet=FILE.png)";
-    return false;
-  }
-  if (!contact_sheet.empty() && (sheet_per_class < 1 || sheet_cell < 32)) {
-    *error = "--sheet_per_class must be >= 1 and --sheet_cell >= 32";
-    return false;
-  }
+  if (o.out_dir.empty() && contact_sheet.empty())
+    return "--out: required (or --contact_sheet=FILE.png)";
+  if (!contact_sheet.empty() && (sheet_per_class < 1 || sheet_cell < 32))
+    return "--sheet_per_class must be >= 1 and --sheet_cell >= 32";
   // A contact sheet of fresh samples writes no dataset: only the
   // synthesizer's settings matter then.
-  const util::OptionError problem =
-      o.out_dir.empty() ? o.synth.Check() : o.Check();
-  *error = FlagsExplain(*this, problem);
-  return error->empty();
-}
-
-std::string RenderCommandOptions::Check() const {
-  return ConversionError(*this, &RenderCommandOptions::ToDatasetOptions);
+  error = FlagsExplain(*this, o.out_dir.empty() ? o.synth.Check() : o.Check());
+  if (error.empty() && resolved != nullptr) *resolved = o;
+  return error;
 }
 
 namespace {
@@ -171,8 +144,8 @@ int RunRender(int argc, char** argv) {
   RenderCommandOptions cmd;
   ParseCommandOptions("render", argc, argv, &cmd);
   render::RenderDatasetOptions o;
-  std::string error;
-  if (!cmd.ToDatasetOptions(&o, &error)) return Fail(error);
+  std::string error = cmd.Check(&o);
+  if (!error.empty()) return Fail(error);
   if (!o.out_dir.empty()) {
     render::RenderDatasetStats stats;
     if (!render::RenderDataset(o, &stats, &error)) return Fail(error);

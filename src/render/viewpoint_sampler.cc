@@ -155,6 +155,10 @@ bool ParseSamplerKind(const std::string& name, SamplerKind* kind) {
   return true;
 }
 
+const char* SamplerKindName(SamplerKind kind) {
+  return kind == SamplerKind::kUniform ? "uniform" : "real";
+}
+
 PoseDegrees CanonicalPose(PoseDegrees pose) {
   auto wrap180 = [](double a) {
     a = std::fmod(a, 360.0);
@@ -205,7 +209,8 @@ PoseDegrees AnnotatedPose(int class_id, PoseDegrees rendered) {
   } else if (class_id == kDiningTable) {
     // [90, 270) -> [270, 360) u [0, 90): the same table turned half a turn.
     if (label.azimuth >= 90 && label.azimuth < 270) {
-      label = CanonicalPose({label.azimuth + 180, label.elevation, label.theta});
+      label =
+          CanonicalPose({label.azimuth + 180, label.elevation, label.theta});
     }
   }
   return label;

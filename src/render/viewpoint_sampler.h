@@ -31,6 +31,7 @@ enum class SamplerKind { kReal, kUniform };
 
 // Parses "real" / "uniform"; false otherwise.
 bool ParseSamplerKind(const std::string& name, SamplerKind* kind);
+const char* SamplerKindName(SamplerKind kind);
 
 PoseDegrees SamplePose(SamplerKind kind, int class_id, Random* rng);
 
