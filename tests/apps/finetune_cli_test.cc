@@ -19,6 +19,7 @@
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/network_difference.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::train {
@@ -101,12 +102,14 @@ class FinetuneRunTest : public ::testing::Test {
 test_util::ScopedTempDir* FinetuneRunTest::temp_dir_ = nullptr;
 std::string FinetuneRunTest::dir_;
 
-// Parameters that differ between the heads of two heads files, over the
-// classes that have a head in `path_b` (each must have one in `path_a`).
-int64_t CountDifferentParameters(const std::string& path_a,
-                                 const std::string& path_b) {
+// The differences (test_util::CompareNetworks) between the heads of two
+// heads files, summed over the classes that have a head in `path_b` (each
+// must have one of the same shape in `path_a`).
+test_util::NetworkDifference CompareHeads(const std::string& path_a,
+                                          const std::string& path_b) {
   const HeadSet a = LoadHeads(path_a), b = LoadHeads(path_b);
-  int64_t different = 0, compared_heads = 0;
+  test_util::NetworkDifference total;
+  int64_t compared_heads = 0;
   for (size_t cb = 0; cb < b.heads.size(); ++cb) {
     if (!b.heads[cb]) continue;
     const auto in_a = std::find(a.class_names.begin(), a.class_names.end(),
@@ -117,16 +120,20 @@ int64_t CountDifferentParameters(const std::string& path_a,
       continue;
     }
     ++compared_heads;
-    EXPECT_EQ(a.heads[ca]->num_parameters(), b.heads[cb]->num_parameters());
-    for (int64_t k = 0;
-         k < a.heads[ca]->num_parameters() && k < b.heads[cb]->num_parameters();
-         ++k) {
-      different += a.heads[ca]->flat_parameters().data()[k] !=
-                   b.heads[cb]->flat_parameters().data()[k];
-    }
+    const test_util::NetworkDifference d =
+        test_util::CompareNetworks(*a.heads[ca], *b.heads[cb]);
+    EXPECT_TRUE(d.same_shape) << b.class_names[cb];
+    total.parameters += d.parameters;
+    total.buffer_values += d.buffer_values;
   }
   EXPECT_GT(compared_heads, 0) << path_b << " has no heads";
-  return different;
+  return total;
+}
+
+// Parameters that differ between the heads of two heads files (CompareHeads).
+int64_t CountDifferentParameters(const std::string& path_a,
+                                 const std::string& path_b) {
+  return CompareHeads(path_a, path_b).parameters;
 }
 
 TEST_F(FinetuneRunTest, LowersTheTrainingLossAndResumesExactly) {
@@ -254,33 +261,10 @@ TEST_F(FinetuneRunTest, FrozenHeadsKeepTheirParametersWhileFeaturesTrain) {
 }
 
 // Buffer values (BatchNorm running statistics) that differ between the
-// heads of two heads files, by class name as CountDifferentParameters.
+// heads of two heads files (CompareHeads).
 int64_t CountDifferentBuffers(const std::string& path_a,
                               const std::string& path_b) {
-  const HeadSet a = LoadHeads(path_a), b = LoadHeads(path_b);
-  int64_t different = 0;
-  for (size_t cb = 0; cb < b.heads.size(); ++cb) {
-    if (!b.heads[cb]) continue;
-    const size_t ca = std::find(a.class_names.begin(), a.class_names.end(),
-                                b.class_names[cb]) -
-                      a.class_names.begin();
-    if (ca >= a.heads.size() || !a.heads[ca]) {
-      ADD_FAILURE() << "no head for " << b.class_names[cb] << " in " << path_a;
-      continue;
-    }
-    auto& buffers_a = a.heads[ca]->buffers();
-    auto& buffers_b = b.heads[cb]->buffers();
-    EXPECT_EQ(buffers_a.size(), buffers_b.size());
-    for (size_t k = 0; k < buffers_a.size() && k < buffers_b.size(); ++k) {
-      const int64_t n = buffers_a[k]->value.size();
-      EXPECT_EQ(n, buffers_b[k]->value.size());
-      for (int64_t i = 0; i < n; ++i) {
-        different +=
-            buffers_a[k]->value.data()[i] != buffers_b[k]->value.data()[i];
-      }
-    }
-  }
-  return different;
+  return CompareHeads(path_a, path_b).buffer_values;
 }
 
 // With a validation split, a run whose every epoch scores worse than its

@@ -13,6 +13,7 @@
 
 #include "src/features/synthetic_cache.h"
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/network_difference.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::train {
@@ -102,22 +103,10 @@ INSTANTIATE_TEST_SUITE_P(
 // All parameters and BatchNorm buffers of two heads, bit for bit.
 void ExpectSameHead(network::Network& a, network::Network& b,
                     const std::string& what) {
-  ASSERT_EQ(a.num_parameters(), b.num_parameters()) << what;
-  int64_t differing = 0;
-  for (int64_t k = 0; k < a.num_parameters(); ++k) {
-    differing += a.flat_parameters().data()[k] != b.flat_parameters().data()[k];
-  }
-  EXPECT_EQ(differing, 0) << what << ": parameters differ";
-  ASSERT_EQ(a.buffers().size(), b.buffers().size());
-  for (size_t i = 0; i < a.buffers().size(); ++i) {
-    const auto& x = a.buffers()[i]->value;
-    const auto& y = b.buffers()[i]->value;
-    ASSERT_EQ(x.size(), y.size());
-    for (int64_t k = 0; k < x.size(); ++k) {
-      ASSERT_EQ(x.data()[k], y.data()[k])
-          << what << ": buffer " << a.buffers()[i]->name;
-    }
-  }
+  const test_util::NetworkDifference d = test_util::CompareNetworks(a, b);
+  ASSERT_TRUE(d.same_shape) << what;
+  EXPECT_EQ(d.parameters, 0) << what << ": parameters differ";
+  EXPECT_EQ(d.buffer_values, 0) << what << ": buffer " << d.first_buffer;
 }
 
 class ResumeTest : public ::testing::TestWithParam<SolverCase> {};

@@ -19,6 +19,7 @@
 #include "network/model_file.h"
 #include "src/util/atomic_file.h"
 #include "src/util/progress.h"
+#include "tests/fixtures/network_difference.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 #include "tests/train/pretrain_test_architecture.h"
 
@@ -197,12 +198,9 @@ TEST_F(PretrainerTest, ResumeReproducesAnUninterruptedRun) {
   ASSERT_NE(a, nullptr) << error;
   auto b = network::LoadModel(pieces.out, &error);
   ASSERT_NE(b, nullptr) << error;
-  ASSERT_EQ(a->num_parameters(), b->num_parameters());
-  const network::Tensor& wa = a->flat_parameters();
-  const network::Tensor& wb = b->flat_parameters();
-  int64_t differing = 0;
-  for (int64_t i = 0; i < wa.size(); ++i) differing += wa[i] != wb[i];
-  EXPECT_EQ(differing, 0) << "of " << wa.size() << " parameters";
+  const test_util::NetworkDifference d = test_util::CompareNetworks(*a, *b);
+  ASSERT_TRUE(d.same_shape);
+  EXPECT_EQ(d.parameters, 0) << "of " << a->num_parameters() << " parameters";
   // The history is the same too.
   ASSERT_EQ(resumed.epochs.size(), uninterrupted.epochs.size());
   for (size_t e = 0; e < resumed.epochs.size(); ++e) {
