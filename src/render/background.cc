@@ -2,9 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
-#include <filesystem>
-#include <opencv2/imgcodecs.hpp>
+#include <cstdio>
 #include <opencv2/imgproc.hpp>
+#include <utility>
 
 namespace posereg::render {
 namespace {
@@ -64,69 +64,103 @@ void DrawRandomShape(cv::Mat* image, Random* rng, const cv::Scalar& colour,
   }
 }
 
-bool BackgroundSource::LoadPhotos(const std::string& directory,
-                                  std::string* error) {
-  namespace fs = std::filesystem;
-  std::error_code ec;
-  if (!fs::is_directory(directory, ec)) {
-    *error = "backgrounds: not a directory: " + directory;
-    return false;
-  }
+bool BackgroundSource::LoadPhotos(const std::string& spec, std::string* error) {
   std::vector<std::string> files;
-  for (const auto& entry : fs::recursive_directory_iterator(directory, ec)) {
-    if (!entry.is_regular_file()) continue;
-    std::string ext = entry.path().extension().string();
-    std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
-    if (ext == ".jpg" || ext == ".jpeg" || ext == ".png" || ext == ".bmp") {
-      files.push_back(entry.path().string());
+  if (spec == kAutoBackgrounds) {
+    files = AutoPhotoFiles();
+    if (files.empty()) {
+      std::string packages;
+      for (const PhotoPackage& p : AutoPhotoPackages())
+        packages += std::string(packages.empty() ? "" : ", ") + p.package;
+      std::fprintf(stderr,
+                   "backgrounds: auto: no photos installed (Debian packages "
+                   "%s; scripts/install_deps.sh installs them), using "
+                   "procedural backgrounds\n",
+                   packages.c_str());
+      photos_.reset();
+      return true;
     }
-  }
-  std::sort(files.begin(), files.end());
-  if (files.empty()) {
-    *error = "backgrounds: no .jpg/.png/.bmp images in " + directory;
+  } else if (!FindPhotoFiles(spec, options_.photos.short_side, &files, error)) {
     return false;
   }
-  photos_.clear();
-  for (const auto& file : files) {
-    cv::Mat bgr = cv::imread(file, cv::IMREAD_COLOR);
-    if (bgr.empty()) {
-      *error = "backgrounds: cannot decode image " + file;
-      return false;
-    }
-    const double s = 512.0 / std::max(bgr.cols, bgr.rows);
-    if (s < 1) cv::resize(bgr, bgr, cv::Size(), s, s, cv::INTER_AREA);
-    cv::Mat rgb;
-    cv::cvtColor(bgr, rgb, cv::COLOR_BGR2RGB);
-    photos_.push_back(rgb);
-  }
+  return LoadPhotoFiles(std::move(files), error);
+}
+
+bool BackgroundSource::LoadPhotoFiles(std::vector<std::string> files,
+                                      std::string* error) {
+  auto library = std::make_shared<PhotoLibrary>(options_.photos);
+  if (!library->Load(std::move(files), error)) return false;
+  photos_ = std::move(library);
   return true;
 }
 
 cv::Mat BackgroundSource::Make(int width, int height, Random* rng) const {
-  return photos_.empty() ? MakeProcedural(width, height, rng)
-                         : MakeFromPhoto(width, height, rng);
+  return photos_ ? MakeFromPhoto(width, height, rng)
+                 : MakeProcedural(width, height, rng);
 }
 
 cv::Mat BackgroundSource::MakeFromPhoto(int width, int height,
                                         Random* rng) const {
-  const cv::Mat& photo = photos_[rng->Int(static_cast<int>(photos_.size()))];
-  // A random crop with the output's aspect ratio covering 40-100% of the
-  // photo's shorter side, possibly mirrored.
+  // Every draw takes the same random numbers whatever the photo, so that
+  // the rest of the sample's stream does not depend on the photo's size.
+  const int index = rng->Int(photos_->size());
+  const double fraction = rng->Uniform(0.35, 1.0);
+  const double u = rng->Uniform(), v = rng->Uniform();
+  const bool mirror = rng->Bernoulli(0.5);
+  const double brightness = std::exp(rng->Uniform(-0.35, 0.35));  // 0.70-1.42
+  const double contrast = std::exp(rng->Uniform(-0.3, 0.3));      // 0.74-1.35
+  const double saturation = rng->Uniform(0.5, 1.3);
+  double cast[3];  // white balance: +-8% per channel
+  for (double& g : cast) g = std::exp(rng->Uniform(-0.08, 0.08));
+  const bool defocus = rng->Bernoulli(0.3);
+  const double sigma = rng->Uniform(0.5, 2.0);
+
+  const std::shared_ptr<const cv::Mat> photo = photos_->Photo(index);
+  if (!photo) return MakeProcedural(width, height, rng);  // file gone since
+  // A crop with the output's aspect ratio covering 35-100% of the largest
+  // such rectangle in the photo, anywhere in it, possibly mirrored.
   const double aspect = static_cast<double>(width) / height;
-  const double frac = rng->Uniform(0.4, 1.0);
-  int crop_h = static_cast<int>(
-      frac * std::min<double>(photo.rows, photo.cols / aspect));
-  int crop_w = static_cast<int>(crop_h * aspect);
-  crop_h = std::max(1, std::min(crop_h, photo.rows));
-  crop_w = std::max(1, std::min(crop_w, photo.cols));
-  const int x = rng->Int(photo.cols - crop_w + 1);
-  const int y = rng->Int(photo.rows - crop_h + 1);
+  const double largest_h = std::min<double>(photo->rows, photo->cols / aspect);
+  const int crop_h =
+      std::clamp(static_cast<int>(fraction * largest_h), 1, photo->rows);
+  const int crop_w =
+      std::clamp(static_cast<int>(crop_h * aspect), 1, photo->cols);
+  const int x = std::min(static_cast<int>(u * (photo->cols - crop_w + 1)),
+                         photo->cols - crop_w);
+  const int y = std::min(static_cast<int>(v * (photo->rows - crop_h + 1)),
+                         photo->rows - crop_h);
   cv::Mat crop;
-  cv::resize(photo(cv::Rect(x, y, crop_w, crop_h)), crop,
-             cv::Size(width, height), 0, 0, cv::INTER_AREA);
-  if (rng->Bernoulli(0.5)) cv::flip(crop, crop, 1);
+  cv::resize((*photo)(cv::Rect(x, y, crop_w, crop_h)), crop,
+             cv::Size(width, height), 0, 0,
+             crop_w > width ? cv::INTER_AREA : cv::INTER_LINEAR);
+  if (mirror) cv::flip(crop, crop, 1);
   cv::Mat out;
   crop.convertTo(out, CV_32FC3, 1.0 / 255);
+  if (!options_.jitter) return out;
+
+  // Photometric jitter, one affine colour map p -> A p + t (RGB):
+  //   saturation  p_s = s p + (1 - s) (w.p) 1      (w: Rec. 601 luma)
+  //   contrast    p_c = c p_s + (1 - c) L 1        (L: the crop's mean luma)
+  //   brightness and colour cast  p' = b diag(g) p_c
+  // so A = b c diag(g) (s I + (1 - s) 1 w^T), t = b (1 - c) L diag(g) 1.
+  const double w[3] = {0.299, 0.587, 0.114};
+  const cv::Scalar mean = cv::mean(out);
+  const double luma = w[0] * mean[0] + w[1] * mean[1] + w[2] * mean[2];
+  cv::Matx34f affine;
+  for (int r = 0; r < 3; ++r) {
+    const double gain = brightness * cast[r];
+    for (int c = 0; c < 3; ++c) {
+      affine(r, c) = static_cast<float>(
+          gain * contrast *
+          ((r == c ? saturation : 0) + (1 - saturation) * w[c]));
+    }
+    affine(r, 3) = static_cast<float>(gain * (1 - contrast) * luma);
+  }
+  cv::transform(out, out, affine);
+  cv::min(out, cv::Scalar::all(1.0), out);
+  cv::max(out, cv::Scalar::all(0.0), out);
+  // Defocus: photos are often taken with the background out of focus.
+  if (defocus) cv::GaussianBlur(out, out, cv::Size(0, 0), sigma);
   return out;
 }
 
