@@ -14,9 +14,11 @@
 #include <string>
 #include <vector>
 
+#include "src/render/dataset_generator.h"
 #include "src/render/photo_library.h"
 #include "src/render/procedural_cad.h"
 #include "src/render/synthesizer.h"
+#include "src/util/atomic_file.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::render {
@@ -170,6 +172,45 @@ TEST(PhotoBackgrounds, CacheBoundDoesNotChangeTheBackgrounds) {
     EXPECT_EQ(bounded.photos()->cached_photos(), 1);
     EXPECT_EQ(bounded.photos()->cached_bytes(), 597 * 448 * 3);
   }
+}
+
+TEST(PhotoBackgrounds, DatasetBytesDoNotDependOnTheThreadCount) {
+  // Render threads share the photo cache; the images stay those of the
+  // seed.
+  const test_util::ScopedTempDir dir("photos");
+  fs::create_directories(dir.File("p"));
+  const std::string photos = WriteTexturedPhotos(dir);
+  auto render = [&](const std::string& out, int threads) {
+    RenderDatasetOptions o;
+    o.out_dir = out;
+    o.classes = {5, 6};
+    o.images_per_class = 4;
+    o.cad_per_class = 4;
+    o.seed = 3;
+    o.threads = threads;
+    o.show_progress = false;
+    o.backgrounds_dir = photos;
+    o.synth.width = o.synth.height = 64;
+    o.synth.occlusion_probability = 0.5;  // occluders draw a photo too
+    RenderDatasetStats stats;
+    std::string error;
+    EXPECT_TRUE(RenderDataset(o, &stats, &error)) << error;
+    EXPECT_EQ(stats.rendered, 8);
+  };
+  render(dir.File("one"), 1);
+  render(dir.File("two"), 2);
+  int compared = 0;
+  for (const auto& e : fs::recursive_directory_iterator(dir.File("one"))) {
+    if (!e.is_regular_file() || e.path().extension() != ".jpg") continue;
+    std::string a, b;
+    ASSERT_TRUE(util::ReadFile(e.path().string(), &a));
+    ASSERT_TRUE(util::ReadFile(
+        dir.File("two/" + fs::relative(e.path(), dir.File("one")).string()),
+        &b));
+    EXPECT_TRUE(a == b) << e.path();
+    ++compared;
+  }
+  EXPECT_EQ(compared, 8);
 }
 
 // Left half red, right half blue; 800 x 400.
