@@ -3,7 +3,8 @@
 # Idempotent: packages already present are skipped, and apt is not touched at all
 # when nothing is missing.
 #
-#   scripts/install_deps.sh            build + test dependencies
+#   scripts/install_deps.sh            build + test dependencies, and the
+#                                      background photos of `--backgrounds=auto`
 #   scripts/install_deps.sh --tools    also the Python reference tools (PyTorch, SciPy, h5py, ONNX)
 set -euo pipefail
 
@@ -16,6 +17,10 @@ packages=(
   libmatio-dev libhdf5-dev
   nlohmann-json3-dev
   libgtest-dev libgmock-dev libbenchmark-dev
+  # Photographs for render/pretrain backgrounds (--backgrounds=auto,
+  # src/render/photo_library.h; docs/render.md has counts and licences):
+  # 27 photos, 62 MB to download.
+  lomiri-wallpapers-16.04 mate-backgrounds
 )
 tool_packages=(python3-torch python3-scipy python3-h5py python3-onnx python3-numpy)
 
