@@ -3,9 +3,11 @@
 // size and thread count, parallel over images as `posereg render` runs.
 // Prints one JSON line per configuration:
 //   {"bench": "render", "size": 224, "threads": 2, "images": 600,
-//    "seconds": ..., "images_per_second": ...}
+//    "seconds": ..., "images_per_second": ..., "backgrounds": "procedural"}
 // Usage: render_bench [--images=N] [--size=S] [--supersample=K]
-//                     [--max_threads=T]
+//                     [--max_threads=T] [--backgrounds=DIR|auto]
+// With --backgrounds the photos' loading time is printed first (one JSON
+// line, "bench": "load_photos").
 #include <omp.h>
 
 #include <chrono>
@@ -32,6 +34,14 @@ int IntFlag(int argc, char** argv, const char* name, int fallback) {
   return fallback;
 }
 
+std::string StringFlag(int argc, char** argv, const char* name) {
+  const std::string prefix = std::string("--") + name + "=";
+  for (int i = 1; i < argc; ++i)
+    if (std::strncmp(argv[i], prefix.c_str(), prefix.size()) == 0)
+      return argv[i] + prefix.size();
+  return "";
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -42,7 +52,23 @@ int main(int argc, char** argv) {
   const int max_threads = IntFlag(argc, argv, "max_threads", 2);
   std::vector<std::vector<Mesh>> cad(12);
   for (int c = 0; c < 12; ++c) cad[c] = MakeCadSet(c, 10, 1);
+  const std::string photos = StringFlag(argc, argv, "backgrounds");
   BackgroundSource backgrounds;
+  if (!photos.empty()) {
+    std::string error;
+    const auto start = std::chrono::steady_clock::now();
+    if (!backgrounds.LoadPhotos(photos, &error)) {
+      std::fprintf(stderr, "render_bench: %s\n", error.c_str());
+      return 1;
+    }
+    std::printf(
+        "{\"bench\": \"load_photos\", \"backgrounds\": \"%s\", "
+        "\"photos\": %d, \"seconds\": %.3f, \"cached_mb\": %.1f}\n",
+        photos.c_str(), backgrounds.photo_count(),
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start)
+            .count(),
+        backgrounds.photos() ? backgrounds.photos()->cached_bytes() / 1e6 : 0);
+  }
   SynthOptions options;
   options.width = options.height = size;
   options.supersample = supersample;
@@ -80,9 +106,11 @@ int main(int argc, char** argv) {
         std::printf(
             "{\"bench\": \"render\", \"size\": %d, \"supersample\": %d, "
             "\"threads\": %d, \"images\": %d, \"seconds\": %.3f, "
-            "\"images_per_second\": %.1f, \"mean_jpeg_bytes\": %.0f}\n",
+            "\"images_per_second\": %.1f, \"mean_jpeg_bytes\": %.0f, "
+            "\"backgrounds\": \"%s\"}\n",
             size, supersample, threads, n, seconds, n / seconds,
-            static_cast<double>(bytes) / n);
+            static_cast<double>(bytes) / n,
+            photos.empty() ? "procedural" : photos.c_str());
         std::fflush(stdout);
       }
     }
