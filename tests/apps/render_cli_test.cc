@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cctype>
 #include <cstdio>
 #include <cstdlib>
@@ -157,15 +158,18 @@ TEST_F(RenderCli, BadInputIsOneClearLine) {
 }
 
 // --backgrounds=DIR: the background behind every object is a crop of one of
-// the photos. The photos here are two flat colours that procedural clutter
-// practically never produces (pure magenta and pure cyan), so the pixels
-// away from the object (mask 0, eroded by 4 px against JPEG ringing and
-// anti-aliasing) must all be near one of them; without the flag almost none
-// are. A directory without images, or with an undecodable one, is an error.
-double FractionOfBackgroundNearPhotoColours(const std::string& dataset,
-                                            int images) {
-  const cv::Vec3b magenta(255, 0, 255), cyan(255, 255, 0);  // BGR
-  int64_t near = 0, total = 0;
+// the photos. The photos here are two flat colours, pure magenta and pure
+// cyan; each draw changes a photo's brightness, contrast, saturation and
+// colour cast, so an image's background (mask 0, eroded by 4 px against
+// JPEG ringing and anti-aliasing) is judged a photo's when it is flat
+// (every channel's standard deviation under 8 grey levels: sensor noise and
+// JPEG) and its colour leans towards magenta or cyan (the cosine between
+// its deviation from grey and that colour's above 0.9). Procedural clutter
+// (gradients, shapes) is never flat.
+int ImagesWithAPhotoBackground(const std::string& dataset, int images) {
+  // BGR deviations from grey: magenta (255, 0, 255), cyan (255, 255, 0).
+  const cv::Vec3d magenta(1, -2, 1), cyan(1, 1, -2);
+  int photos = 0;
   for (int k = 0; k < images; ++k) {  // ids are val_imagenet_car_000000, ...
     char name[40];
     std::snprintf(name, sizeof(name), "val_imagenet_car_%06d", k);
@@ -177,22 +181,18 @@ double FractionOfBackgroundNearPhotoColours(const std::string& dataset,
     if (image.empty() || mask.empty()) continue;
     cv::Mat background = mask == 0;
     cv::erode(background, background, cv::Mat::ones(9, 9, CV_8U));
-    for (int y = 0; y < image.rows; ++y) {
-      for (int x = 0; x < image.cols; ++x) {
-        if (!background.at<uint8_t>(y, x)) continue;
-        const cv::Vec3b p = image.at<cv::Vec3b>(y, x);
-        auto close = [&](const cv::Vec3b& c) {
-          return std::abs(p[0] - c[0]) + std::abs(p[1] - c[1]) +
-                     std::abs(p[2] - c[2]) <
-                 60;
-        };
-        near += close(magenta) || close(cyan);
-        ++total;
-      }
-    }
+    EXPECT_GT(cv::countNonZero(background), 1000) << "too little background";
+    cv::Scalar mean, sd;
+    cv::meanStdDev(image, mean, sd, background);
+    const double grey = (mean[0] + mean[1] + mean[2]) / 3;
+    const cv::Vec3d chroma(mean[0] - grey, mean[1] - grey, mean[2] - grey);
+    auto cosine = [&](const cv::Vec3d& c) {
+      return chroma.dot(c) / (cv::norm(chroma) * cv::norm(c) + 1e-9);
+    };
+    const bool flat = std::max({sd[0], sd[1], sd[2]}) < 8;
+    photos += flat && std::max(cosine(magenta), cosine(cyan)) > 0.9;
   }
-  EXPECT_GT(total, 1000) << "too little background to judge";
-  return total ? static_cast<double>(near) / total : 0.0;
+  return photos;
 }
 
 TEST_F(RenderCli, BackgroundsFromPhotoDirectory) {
@@ -207,18 +207,10 @@ TEST_F(RenderCli, BackgroundsFromPhotoDirectory) {
   Result r = RunRender("--out=" + dir_ + "/photo_ds --backgrounds=" + dir_ +
                        "/photos" + common);
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const double with_photos =
-      FractionOfBackgroundNearPhotoColours(dir_ + "/photo_ds", 6);
+  EXPECT_EQ(ImagesWithAPhotoBackground(dir_ + "/photo_ds", 6), 6);
   r = RunRender("--out=" + dir_ + "/procedural_ds" + common);
   ASSERT_EQ(r.exit_code, 0) << r.output;
-  const double procedural =
-      FractionOfBackgroundNearPhotoColours(dir_ + "/procedural_ds", 6);
-  std::printf(
-      "background pixels near the photo colours: %.4f with photos, %.4f "
-      "procedural\n",
-      with_photos, procedural);
-  EXPECT_GT(with_photos, 0.97);
-  EXPECT_LT(procedural, 0.1);
+  EXPECT_EQ(ImagesWithAPhotoBackground(dir_ + "/procedural_ds", 6), 0);
 
   fs::create_directories(dir_ + "/empty");
   r = RunRender("--out=" + dir_ + "/x --backgrounds=" + dir_ + "/empty" +
