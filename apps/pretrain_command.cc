@@ -67,8 +67,7 @@ void PretrainCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("occlusion", &o.occlusion_probability, "Probability of occluders");
   flags->Add("truncation", &o.truncation_probability,
              "Probability of truncation");
-  flags->Add("backgrounds", &o.backgrounds_dir,
-             "Directory of background photos (default: procedural clutter)");
+  AddSharedFlag(flags, "backgrounds", &o.backgrounds_dir);
   flags->Add("context_padding", &o.context_padding,
              "Box context on each side, fraction of the box (use the same "
              "in posereg cache)");

@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "apps/command.h"
+#include "apps/shared_flags.h"
 #include "src/data/pascal3d_types.h"
 #include "src/render/contact_sheet.h"
 #include "src/render/dataset_generator.h"
@@ -45,8 +46,7 @@ void RenderCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("source", &o.source,
              "Folder suffix: Annotations/<cls>_<source>/ (imagenet matches "
              "the per-class ImageNet split files)");
-  flags->Add("backgrounds", &o.backgrounds_dir,
-             "Directory of background photos (default: procedural clutter)");
+  AddSharedFlag(flags, "backgrounds", &o.backgrounds_dir);
   flags->Add("supersample", &o.synth.supersample,
              "Anti-aliasing: s x s samples per pixel (1-4)");
   flags->Add("viewport", &o.synth.viewport,

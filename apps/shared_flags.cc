@@ -30,6 +30,10 @@ const std::string& Description(const std::string& name) {
        "with theta = 0), paper (no truncated/occluded), vk (the V&K test "
        "rules)"},
       {"classes", "Comma-separated class names, or 'all'"},
+      {"backgrounds",
+       "Directory of background photos (searched recursively), or 'auto' "
+       "for the Debian photo packages scripts/install_deps.sh installs "
+       "(default: procedural clutter)"},
       {"layer", "Feature layer of the network"},
       {"seed", "Random seed"},
       {"float16", "Store /features as float16"},

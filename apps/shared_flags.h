@@ -13,8 +13,8 @@
 namespace posereg::apps {
 
 // name: out, model, cache, val_cache, heads, dataset, split, filter,
-// classes, layer (strings), seed (uint64), float16 (bool); any other name is
-// a programming error.
+// classes, backgrounds, layer (strings), seed (uint64), float16 (bool); any
+// other name is a programming error.
 void AddSharedFlag(FlagTable* flags, const std::string& name,
                    std::string* field);
 void AddSharedFlag(FlagTable* flags, const std::string& name, uint64_t* field);
