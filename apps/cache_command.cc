@@ -6,9 +6,7 @@
 #include <csignal>
 #include <cstdio>
 #include <iostream>
-#include <sstream>
 #include <string>
-#include <vector>
 
 #include "apps/command.h"
 #include "apps/shared_flags.h"
@@ -16,65 +14,63 @@
 #include "src/util/atomic_file.h"
 
 namespace posereg::apps {
-namespace {
-
-bool ParseClasses(const std::string& text, std::vector<int>* ids,
-                  std::string* error) {
-  ids->clear();
-  if (text == "all" || text.empty()) return true;
-  std::stringstream in(text);
-  std::string name;
-  while (std::getline(in, name, ',')) {
-    const int id = data::Pascal3dClassId(name);
-    if (id < 0) {
-      *error = "--classes: unknown class '" + name + "'";
-      return false;
-    }
-    ids->push_back(id);
-  }
-  return true;
-}
-
-}  // namespace
 
 void CacheCommandOptions::AddFlags(FlagTable* flags) {
-  AddSharedFlag(flags, "dataset", &dataset);
-  AddSharedFlag(flags, "split", &split);
-  AddSharedFlag(flags, "filter", &filter);
-  AddSharedFlag(flags, "classes", &classes);
+  features::CacheBuildOptions& o = build;
+  features::SamplingOptions& s = o.sampling;
+  AddSharedFlag(flags, "dataset", &o.dataset);
+  AddSharedFlag(flags, "split", &o.split);
+  AddSharedFlag(flags, "filter", &o.filter);
+  AddSharedFlag(flags, "classes", &o.class_ids);
   AddContextPaddingFlag(flags, &context_padding);
-  AddSharedFlag(flags, "model", &model);
-  AddSharedFlag(flags, "layer", &layer);
-  AddSharedFlag(flags, "out", &out);
-  flags->Add("augment", &augment,
-             "none (one crop per object), flip (crop and mirror), "
-             "pose_jitter (the --jitter grid)");
-  flags->Add("jitter", &jitter,
-             "pose_jitter grid: tilt=min:max:step,azimuth=min:max:step,"
-             "flip=0|1 (default tilt=-4:4:1,azimuth=-2:2:0.5,flip=1: 162 "
-             "samples per object)");
-  flags->Add("no_azimuth", &no_azimuth,
-             "Objects that cannot take azimuth shifts (coarse-only view, no "
-             "CAD model): tilt_flip (the grid's d_azimuth = 0 part) or skip");
-  flags->Add("resize", &resize, "warp | keep_aspect_pad | keep_aspect_context");
-  flags->Add("border", &border,
-             "Pixels outside the image: replicate or constant (the model's "
-             "mean)");
-  flags->Add("crop_size", &crop_size,
+  AddSharedFlag(flags, "model", &o.model);
+  AddSharedFlag(flags, "layer", &o.layer);
+  AddSharedFlag(flags, "out", &o.out);
+  AddEnumFlag(flags, "augment", &s.mode, features::ParseAugmentMode,
+              features::AugmentModeName, "none, flip, pose_jitter",
+              "none (one crop per object), flip (crop and mirror), "
+              "pose_jitter (the --jitter grid)");
+  flags->AddCustom(
+      "jitter",
+      {"string",
+       [&s](const std::string& text, std::string* error) {
+         augment::JitterOptions grid;
+         if (!augment::ParseJitterOptions(text, &grid, error)) return false;
+         s.jitter = grid;
+         return true;
+       },
+       [&s] { return s.jitter.ToString(); }},
+      "pose_jitter grid: tilt=min:max:step,azimuth=min:max:step,flip=0|1 "
+      "(keys not given keep the default's; 'none': one sample; the default "
+      "is 162 samples per object)");
+  AddEnumFlag(flags, "no_azimuth", &s.no_azimuth,
+              features::ParseNoAzimuthPolicy, features::NoAzimuthPolicyName,
+              "tilt_flip, skip",
+              "Objects that cannot take azimuth shifts (coarse-only view, no "
+              "CAD model): tilt_flip (the grid's d_azimuth = 0 part) or skip");
+  AddEnumFlag(flags, "resize", &s.crop.resize, augment::ParseResizeMode,
+              augment::ResizeModeName,
+              "warp, keep_aspect_pad, keep_aspect_context",
+              "warp | keep_aspect_pad | keep_aspect_context");
+  AddEnumFlag(flags, "border", &s.crop.border, augment::ParseBorderMode,
+              augment::BorderModeName, "replicate, constant",
+              "Pixels outside the image: replicate or constant (the model's "
+              "mean)");
+  flags->Add("crop_size", &o.crop_size,
              "Crop side in pixels; 0: the model's input (any other value "
              "must equal it)");
-  flags->Add("cache_batch_size", &batch_size,
+  flags->Add("cache_batch_size", &o.batch_size,
              "Images per forward batch (also spelled --batch_size); a "
              "resumed run keeps the interrupted run's");
   flags->AddAlias("batch_size", "cache_batch_size");
-  flags->Add("prefetch", &prefetch,
+  flags->Add("prefetch", &o.prefetch_batches,
              "Ready batches the input thread may run ahead");
-  flags->Add("shard_index", &shard_index, "This shard, in [0, num_shards)");
-  flags->Add("num_shards", &num_shards,
+  flags->Add("shard_index", &o.shard_index, "This shard, in [0, num_shards)");
+  flags->Add("num_shards", &o.num_shards,
              "Split the objects into this many contiguous shards (join them "
              "with posereg cache-merge)");
-  AddSharedFlag(flags, "float16", &float16);
-  flags->Add("max_batches", &max_batches,
+  AddSharedFlag(flags, "float16", &o.float16);
+  flags->Add("max_batches", &o.max_batches,
              "Stop after this many batches (0: no limit), leaving a "
              "resumable <out>.partial; exit status 3");
   flags->Add("report_json", &report_json,
@@ -82,54 +78,26 @@ void CacheCommandOptions::AddFlags(FlagTable* flags) {
   flags->SetsField("classes", "class_ids");
   flags->SetsField("crop_size", "output_size");
   flags->SetsField("prefetch", "prefetch_batches");
+  flags->SetsField("augment", "mode");
 }
 
 std::string CacheCommandOptions::Check(
     features::CacheBuildOptions* resolved) const {
-  features::CacheBuildOptions o;
-  std::string error;
-  o.dataset = dataset;
-  o.split = split;
-  o.filter = filter;
-  if (!ParseClasses(classes, &o.class_ids, &error)) return error;
-  o.model = model;
-  o.layer = layer;
-  o.out = out;
-  features::SamplingOptions& s = o.sampling;
-  if (!features::ParseAugmentMode(augment, &s.mode)) {
-    return "--augment='" + augment + "' is not one of none, flip, pose_jitter";
-  }
-  if (!augment::ParseJitterOptions(jitter, &s.jitter, &error))
-    return "--jitter: " + error;
-  if (jitter != "default" && s.mode != features::AugmentMode::kPoseJitter) {
+  features::CacheBuildOptions o = build;
+  // A grid other than the default's only does something with pose_jitter.
+  if (o.sampling.mode != features::AugmentMode::kPoseJitter &&
+      o.sampling.jitter.ToString() != augment::JitterOptions().ToString()) {
     return "--jitter is only used with --augment=pose_jitter (got --augment=" +
-           augment + ")";
+           std::string(features::AugmentModeName(o.sampling.mode)) + ")";
   }
-  if (!features::ParseNoAzimuthPolicy(no_azimuth, &s.no_azimuth)) {
-    return "--no_azimuth='" + no_azimuth + "' is not tilt_flip or skip";
-  }
-  s.crop.context_padding = ContextPaddingFor(context_padding, model);
-  if (!augment::ParseResizeMode(resize, &s.crop.resize)) {
-    return "--resize='" + resize +
-           "' is not warp, keep_aspect_pad or keep_aspect_context";
-  }
-  if (!augment::ParseBorderMode(border, &s.crop.border)) {
-    return "--border='" + border + "' is not replicate or constant";
-  }
-  o.crop_size = crop_size;
-  o.batch_size = batch_size;
-  o.prefetch_batches = prefetch;
-  o.shard_index = shard_index;
-  o.num_shards = num_shards;
-  o.float16 = float16;
-  o.max_batches = max_batches;
+  o.sampling.crop.context_padding = ContextPaddingFor(context_padding, o.model);
   o.threads = Common().threads;
   o.show_progress = !Common().quiet;
   // The options alone, then against the model file (its layers and input
   // size), so that a mismatch names the flag too.
   util::OptionError problem = o.Check();
   if (problem.ok()) problem = features::CheckModelMatches(o);
-  error = FlagsExplain(*this, problem);
+  const std::string error = FlagsExplain(*this, problem);
   if (error.empty() && resolved != nullptr) *resolved = o;
   return error;
 }

@@ -3,7 +3,6 @@
 #ifndef POSEREG_APPS_CACHE_COMMAND_H_
 #define POSEREG_APPS_CACHE_COMMAND_H_
 
-#include <cstdint>
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
@@ -15,26 +14,11 @@
 namespace posereg::apps {
 
 struct CacheCommandOptions {
-  std::string dataset;
-  std::string split;
-  std::string filter = "viewpoint";
-  std::string classes = "all";
-  std::string model;
-  std::string layer = "fc6";
-  std::string out;
+  // Every setting but the one below; build.sampling.crop.context_padding
+  // comes from it (Check), and build.threads / show_progress from the
+  // common flags.
+  features::CacheBuildOptions build;
   std::optional<double> context_padding;  // unset: the model's
-  std::string augment = "none";
-  std::string jitter = "default";
-  std::string no_azimuth = "tilt_flip";
-  std::string resize = "warp";
-  std::string border = "replicate";
-  int crop_size = 0;
-  int batch_size = 32;
-  int prefetch = 2;
-  int shard_index = 0;
-  int num_shards = 1;
-  bool float16 = false;
-  int64_t max_batches = 0;
   std::string report_json;
 
   void AddFlags(FlagTable* flags);

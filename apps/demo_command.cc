@@ -39,6 +39,7 @@
 #include "apps/shared_flags.h"
 #include "apps/stop_signal.h"
 #include "apps/subprocess.h"
+#include "src/data/pascal3d_types.h"
 #include "src/eval/results_writer.h"
 #include "src/eval/tables.h"
 #include "src/features/feature_cache.h"
@@ -103,7 +104,7 @@ std::string DefaultPoseList() {
 // constant on bottle and dining table (the fit kept the mean-rotation
 // start), so each category picks its decay from 0.1, 1, 10 on validation.
 struct Scale {
-  std::string classes;
+  std::vector<int> class_ids;  // empty: the 12 classes
   int train_per_class, uniform_per_class, val_per_class, test_per_class;
   std::string hidden;
   int stage1_iterations, stage2_iterations;
@@ -130,8 +131,18 @@ int RunDemo(int argc, char** argv) {
   const std::string model = demo.model.empty() ? DefaultModel() : demo.model;
   const Scale scale =
       demo.tiny
-          ? Scale{"car,chair,bus", 300, 60, 40, 40, "256,64", 50, 150, 900, 2}
-          : Scale{"all", 480, 80, 80, 60, "256,64", 50, 150, 1440, 2};
+          ? Scale{{data::Pascal3dClassId("car"), data::Pascal3dClassId("chair"),
+                   data::Pascal3dClassId("bus")},
+                  300,
+                  60,
+                  40,
+                  40,
+                  "256,64",
+                  50,
+                  150,
+                  900,
+                  2}
+          : Scale{{}, 480, 80, 80, 60, "256,64", 50, 150, 1440, 2};
   std::string pose_list = demo.test_poses;
   if (pose_list.empty() && !demo.tiny) pose_list = DefaultPoseList();
   std::string error;
@@ -143,7 +154,7 @@ int RunDemo(int argc, char** argv) {
                     const std::string& split, const std::string& source,
                     uint64_t seed) {
     RenderCommandOptions o;
-    o.classes = scale.classes;
+    o.render.classes = scale.class_ids;
     o.render.out_dir = data;
     o.render.images_per_class = per_class;
     o.render.sampler = sampler;
@@ -160,17 +171,18 @@ int RunDemo(int argc, char** argv) {
     render_test.render.images_per_class =
         render::RenderDatasetOptions().images_per_class;
   }
+  using features::AugmentMode;
   auto cache = [&](const std::string& split, const std::string& filter,
-                   const std::string& model_path, const std::string& augment,
+                   const std::string& model_path, AugmentMode augment,
                    const std::string& file) {
     CacheCommandOptions o;
-    o.dataset = data;
-    o.split = split;
-    o.filter = filter;
-    o.model = model_path;
-    o.layer = "fc6";
-    o.augment = augment;
-    o.out = out + "/" + file;
+    o.build.dataset = data;
+    o.build.split = split;
+    o.build.filter = filter;
+    o.build.model = model_path;
+    o.build.layer = "fc6";
+    o.build.sampling.mode = augment;
+    o.build.out = out + "/" + file;
     return o;
   };
   FitCommandOptions fit_ceres;
@@ -243,14 +255,15 @@ int RunDemo(int argc, char** argv) {
            : "render the test set at the PASCAL3D+ val poses of " + pose_list,
        render_test.ToArgs()},
       {"cache training features (fc6, flip augmentation)",
-       cache("imagenet_train+synthetic_train", "viewpoint", model, "flip",
-             "train_fc6.h5")
+       cache("imagenet_train+synthetic_train", "viewpoint", model,
+             AugmentMode::kFlip, "train_fc6.h5")
            .ToArgs()},
-      {"cache validation features",
-       cache("imagenet_val", "viewpoint", model, "none", "val_fc6.h5")
-           .ToArgs()},
+      {"cache validation features", cache("imagenet_val", "viewpoint", model,
+                                          AugmentMode::kNone, "val_fc6.h5")
+                                        .ToArgs()},
       {"cache test features",
-       cache("pascal_val", "vk", model, "flip", "test_fc6.h5").ToArgs()},
+       cache("pascal_val", "vk", model, AugmentMode::kFlip, "test_fc6.h5")
+           .ToArgs()},
       {"fit one head per category (ceres_lbfgs, MSE warm start then geodesic)",
        fit_ceres.ToArgs()},
       // The paper's first-order solver on the same cache, for comparison:
@@ -260,8 +273,8 @@ int RunDemo(int argc, char** argv) {
       {"fine-tune features and heads end to end (Adam, small rate)",
        finetune.ToArgs()},
       {"cache test features with the fine-tuned network",
-       cache("pascal_val", "vk", out + "/finetuned/model.h5", "flip",
-             "test_fc6_finetuned.h5")
+       cache("pascal_val", "vk", out + "/finetuned/model.h5",
+             AugmentMode::kFlip, "test_fc6_finetuned.h5")
            .ToArgs()},
   };
   for (Step& step : steps) {

@@ -43,7 +43,7 @@ struct EvalCommandOptions {
   std::string predictions;
   std::string ground_truth;
   std::string names;
-  std::string tta = "none";
+  bool flip_tta = false;  // --tta=flip
 
   void AddFlags(FlagTable* flags);
   // Empty when the options can run, else one line naming the flag: the
@@ -65,7 +65,7 @@ void EvalCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("names", &names,
              "Comma-separated run names for the table rows (default: the "
              "prediction file names without directory and extension)");
-  flags->Add("tta", &tta,
+  AddTtaFlag(flags, &flip_tta,
              "Test-time augmentation with --heads: none, or flip (fuse each "
              "sample's prediction with its mirror image's, mapped back "
              "through R(-az, el, -theta), by rotation averaging; needs a "
@@ -200,8 +200,6 @@ std::string EvalCommandOptions::Check() const {
     return "--names has " + std::to_string(num_names) + " names for " +
            std::to_string(head_paths.size()) + " heads files";
   }
-  if (tta != "none" && tta != "flip")
-    return "--tta: unknown value '" + tta + "' (none, flip)";
   return "";
 }
 
@@ -216,7 +214,7 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
   try {
     const features::FeatureCache cache = features::ReadFeatureCache(cmd.cache);
     std::vector<train::MirrorPair> pairs;
-    if (cmd.tta == "flip") {
+    if (cmd.flip_tta) {
       pairs = train::FindMirrorPairs(cache);
       if (pairs.empty()) {
         return Fail(

@@ -3,13 +3,11 @@
 #include "apps/finetune_command.h"
 
 #include <cstdio>
-#include <sstream>
 #include <string>
 
 #include "apps/command.h"
 #include "apps/shared_flags.h"
 #include "apps/stop_signal.h"
-#include "src/data/pascal3d_types.h"
 
 namespace posereg::apps {
 
@@ -20,7 +18,7 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   AddSharedFlag(flags, "dataset", &o.dataset);
   AddSharedFlag(flags, "split", &o.split);
   AddSharedFlag(flags, "filter", &o.filter);
-  AddSharedFlag(flags, "classes", &classes);
+  AddSharedFlag(flags, "classes", &o.class_ids);
   AddContextPaddingFlag(flags, &context_padding);
   AddSharedFlag(flags, "model", &o.model);
   AddSharedFlag(flags, "heads", &o.heads);
@@ -72,6 +70,7 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   flags->SetsField("out", "out_dir");
   // finetune's own flags are the library's fields with a prefix (compare and
   // demo pass fit's and finetune's flags side by side).
+  flags->SetsField("classes", "class_ids");
   for (const char* field :
        {"epochs", "batch_size", "optimizer", "learning_rate", "schedule",
         "momentum", "weight_decay", "rescale_heads", "flip", "box_shift",
@@ -84,17 +83,6 @@ std::string FinetuneCommandOptions::Check(
     train::FinetuneOptions* resolved) const {
   train::FinetuneOptions o = finetune;
   o.context_padding = ContextPaddingFor(context_padding, o.model);
-  o.class_ids.clear();
-  if (classes != "all" && !classes.empty()) {
-    std::stringstream ss(classes);
-    std::string name;
-    while (std::getline(ss, name, ',')) {
-      const int id = data::Pascal3dClassId(name);
-      if (id < 0)
-        return "--classes: '" + name + "' is not a PASCAL3D+ category";
-      o.class_ids.push_back(id);
-    }
-  }
   const std::string error = FlagsExplain(*this, o.Check());
   if (error.empty() && resolved != nullptr) *resolved = o;
   return error;

@@ -14,10 +14,9 @@
 namespace posereg::apps {
 
 struct FinetuneCommandOptions {
-  // Every setting but the two below; finetune.class_ids and
-  // finetune.context_padding come from them (Check).
+  // Every setting but the one below; finetune.context_padding comes from
+  // it (Check).
   train::FinetuneOptions finetune;
-  std::string classes = "all";
   std::optional<double> context_padding;  // unset: the model's
 
   void AddFlags(FlagTable* flags);

@@ -21,16 +21,12 @@ namespace {
 bool ParseWeightDecay(const std::string& text, double* value,
                       std::vector<double>* candidates, std::string* error) {
   std::vector<double> values;
-  std::stringstream list(text);
-  std::string item;
-  while (std::getline(list, item, ',')) {
-    char* end = nullptr;
-    const double v = std::strtod(item.c_str(), &end);
-    if (item.empty() || *end != '\0' || !(v >= 0)) {
-      *error = "'" + item + "' is not a non-negative number";
+  if (!ParseNumberList(text, &values, error)) return false;
+  for (const double v : values) {
+    if (!(v >= 0)) {
+      *error = "'" + ShowNumberList({v}) + "' is not a non-negative number";
       return false;
     }
-    values.push_back(v);
   }
   if (values.empty()) {
     *error = "empty";
@@ -40,16 +36,6 @@ bool ParseWeightDecay(const std::string& text, double* value,
   candidates->clear();
   if (values.size() > 1) *candidates = values;
   return true;
-}
-
-std::string JoinNumbers(const std::vector<double>& values) {
-  std::string text;
-  for (double v : values) {
-    std::ostringstream item;
-    item << v;
-    text += (text.empty() ? "" : ",") + item.str();
-  }
-  return text;
 }
 
 }  // namespace
@@ -117,8 +103,8 @@ void FitCommandOptions::AddFlags(FlagTable* flags) {
        },
        [&o] {
          return o.weight_decay_candidates.empty()
-                    ? JoinNumbers({o.weight_decay})
-                    : JoinNumbers(o.weight_decay_candidates);
+                    ? ShowNumberList({o.weight_decay})
+                    : ShowNumberList(o.weight_decay_candidates);
        }},
       "Every solver: L2 (Tikhonov) term lambda/2 |W|^2 on the head's weight "
       "matrices (Ceres: in the objective; adam/sgd: weight decay). A list "

@@ -158,6 +158,17 @@ void FlagTable::Add(const std::string& name, double* field,
   AddFlag(std::move(f));
 }
 
+void FlagTable::Add(const std::string& name, std::vector<double>* field,
+                    const std::string& help) {
+  Flag f = NewFlag(name, help, "numbers");
+  f.parse = [field](const std::string& text, std::string* error) {
+    return ParseNumberList(text, field, error);
+  };
+  f.show = [field] { return ShowNumberList(*field); };
+  f.json = [field] { return nlohmann::json(*field); };
+  AddFlag(std::move(f));
+}
+
 void FlagTable::Add(const std::string& name, std::optional<double>* field,
                     const std::string& help, const std::string& shown_default) {
   Flag f = NewFlag(name, help, "double");
@@ -340,6 +351,36 @@ std::vector<std::string> FlagTable::ArgsDifferentFrom(
     args.push_back("--" + f.name + "=" + f.show());
   }
   return args;
+}
+
+bool ParseNumberList(const std::string& text, std::vector<double>* values,
+                     std::string* error) {
+  std::vector<double> parsed;
+  if (!text.empty()) {
+    std::stringstream list(text);
+    std::string item;
+    while (std::getline(list, item, ',')) {
+      double v = 0;
+      if (!ParseDouble(item, &v) || !std::isfinite(v)) {
+        *error = "'" + item + "' is not a number";
+        return false;
+      }
+      parsed.push_back(v);
+    }
+    if (text.back() == ',') {
+      *error = "'' is not a number";
+      return false;
+    }
+  }
+  *values = parsed;
+  return true;
+}
+
+std::string ShowNumberList(const std::vector<double>& values) {
+  std::string text;
+  for (const double v : values)
+    text += (text.empty() ? "" : ",") + ShowDouble(v);
+  return text;
 }
 
 }  // namespace posereg::apps

@@ -52,6 +52,9 @@ class FlagTable {
   void Add(const std::string& name, int64_t* field, const std::string& help);
   void Add(const std::string& name, uint64_t* field, const std::string& help);
   void Add(const std::string& name, double* field, const std::string& help);
+  // Comma-separated numbers (ParseNumberList); "" is the empty list.
+  void Add(const std::string& name, std::vector<double>* field,
+           const std::string& help);
   // Unset unless given; --help shows `shown_default`.
   void Add(const std::string& name, std::optional<double>* field,
            const std::string& help, const std::string& shown_default);
@@ -123,6 +126,13 @@ class FlagTable {
   bool help_requested_ = false;
 };
 
+// "a,b,c" -> the numbers; "" -> none. False with *error naming the item
+// that is not a finite number ("'x' is not a number").
+bool ParseNumberList(const std::string& text, std::vector<double>* values,
+                     std::string* error);
+// The text ParseNumberList reads back to the same values.
+std::string ShowNumberList(const std::vector<double>& values);
+
 // A flag for an enumerated field, parsed by the library's own parser:
 // `parse(text, field)` (false on an unknown name, which is refused as
 // "unknown value 'x' (<allowed>)") and shown by `name(*field)`, e.g.
@@ -141,6 +151,31 @@ void AddEnumFlag(FlagTable* flags, const std::string& flag, Enum* field,
          return false;
        },
        [field, name] { return std::string(name(*field)); }},
+      help);
+}
+
+// The same for a field that is unset unless given; --help shows
+// `shown_default`.
+template <typename Enum, typename Parse, typename Name>
+void AddEnumFlag(FlagTable* flags, const std::string& flag,
+                 std::optional<Enum>* field, Parse parse, Name name,
+                 const std::string& allowed, const std::string& shown_default,
+                 const std::string& help) {
+  flags->AddCustom(
+      flag,
+      {"string",
+       [field, parse, allowed](const std::string& text, std::string* error) {
+         Enum value{};
+         if (parse(text, &value)) {
+           *field = value;
+           return true;
+         }
+         *error = "unknown value '" + text + "' (" + allowed + ")";
+         return false;
+       },
+       [field, name, shown_default] {
+         return field->has_value() ? std::string(name(**field)) : shown_default;
+       }},
       help);
 }
 

@@ -7,7 +7,6 @@
 //   posereg import --onnx=model.onnx --arch=... --out=...
 //
 #include <iostream>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -25,16 +24,42 @@ struct ImportCommandOptions {
   std::string onnx;
   std::string arch;
   std::string out;
-  std::string mean;
+  std::vector<double> mean;
   double scale = 1.0;
   std::string channel_order = "BGR";
-  std::string match = "auto";
+  network::ImportOptions::Match match = network::ImportOptions::Match::kAuto;
 
   void AddFlags(FlagTable* flags);
   // Empty when the options can run, else one line naming the flag.
   std::string Check() const;
   nlohmann::json ToJson() const { return FlagsToJson(*this); }
 };
+
+bool ParseMatch(const std::string& text, network::ImportOptions::Match* match) {
+  using Match = network::ImportOptions::Match;
+  if (text == "auto") {
+    *match = Match::kAuto;
+  } else if (text == "name") {
+    *match = Match::kByName;
+  } else if (text == "order") {
+    *match = Match::kByOrder;
+  } else {
+    return false;
+  }
+  return true;
+}
+
+const char* MatchName(network::ImportOptions::Match match) {
+  using Match = network::ImportOptions::Match;
+  switch (match) {
+    case Match::kByName:
+      return "name";
+    case Match::kByOrder:
+      return "order";
+    default:
+      return "auto";
+  }
+}
 
 void ImportCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("caffe_prototxt", &caffe_prototxt,
@@ -51,43 +76,9 @@ void ImportCommandOptions::AddFlags(FlagTable* flags) {
              "scale");
   flags->Add("channel_order", &channel_order,
              "Channel order of the network input, BGR (Caffe) or RGB");
-  flags->Add("match", &match,
-             "How layers are matched: auto (names, else order), name, order");
-}
-
-bool ParseMean(const std::string& text, std::vector<double>* mean,
-               std::string* error) {
-  mean->clear();
-  if (text.empty()) return true;
-  std::stringstream s(text);
-  std::string item;
-  while (std::getline(s, item, ',')) {
-    try {
-      size_t used = 0;
-      mean->push_back(std::stod(item, &used));
-      if (used != item.size()) throw std::invalid_argument(item);
-    } catch (const std::exception&) {
-      *error = "--mean: '" + item +
-               "' is not a number (expected e.g. "
-               "--mean=103.939,116.779,123.68)";
-      return false;
-    }
-  }
-  return true;
-}
-
-bool ParseMatch(const std::string& text, network::ImportOptions::Match* match) {
-  using Match = network::ImportOptions::Match;
-  if (text == "auto") {
-    *match = Match::kAuto;
-  } else if (text == "name") {
-    *match = Match::kByName;
-  } else if (text == "order") {
-    *match = Match::kByOrder;
-  } else {
-    return false;
-  }
-  return true;
+  AddEnumFlag(flags, "match", &match, ParseMatch, MatchName,
+              "auto, name, order",
+              "How layers are matched: auto (names, else order), name, order");
 }
 
 std::string ImportCommandOptions::Check() const {
@@ -98,12 +89,6 @@ std::string ImportCommandOptions::Check() const {
     return "--caffe_prototxt and --caffe_model go together";
   if (arch.empty()) return "--arch is required";
   if (out.empty()) return "--out is required";
-  network::ImportOptions::Match unused_match;
-  if (!ParseMatch(match, &unused_match))
-    return "--match must be auto, name or order, got '" + match + "'";
-  std::vector<double> unused_mean;
-  std::string error;
-  if (!ParseMean(mean, &unused_mean, &error)) return error;
   return "";
 }
 
@@ -114,10 +99,10 @@ int RunImport(int argc, char** argv) {
     return status;
   const bool caffe = !cmd.caffe_prototxt.empty();
   network::ImportOptions options;
-  ParseMatch(cmd.match, &options.match);
+  options.match = cmd.match;
   network::ModelMetadata metadata;
+  metadata.preprocessing.mean = cmd.mean;
   std::string error;
-  ParseMean(cmd.mean, &metadata.preprocessing.mean, &error);
 
   auto net = network::Network::FromFile(cmd.arch, &error);
   if (!net) return Fail(error);

@@ -9,7 +9,6 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <optional>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -33,17 +32,17 @@ struct PredictCommandOptions {
   std::string cache;
   std::string dataset;
   std::string image;
-  std::string box;
+  std::vector<double> box;  // x1,y1,x2,y2
   std::string class_name;
-  std::string tta = "none";
+  bool flip_tta = false;  // --tta=flip
   std::string draw;
   bool json = false;
   std::string cad;
   int cad_index = 1;
   // Unset unless given: then --cache's, else posereg cache's defaults.
   std::optional<double> context_padding;
-  std::optional<std::string> resize;
-  std::optional<std::string> border;
+  std::optional<augment::ResizeMode> resize;
+  std::optional<augment::BorderMode> border;
 
   void AddFlags(FlagTable* flags);
   // Empty when the flags are well formed, else one line naming the flag;
@@ -62,7 +61,7 @@ void PredictCommandOptions::AddFlags(FlagTable* flags) {
              "Object box x1,y1,x2,y2: PASCAL one-based inclusive pixels");
   flags->Add("class", &class_name,
              "Object class (a PASCAL3D+ class with a head)");
-  flags->Add("tta", &tta,
+  AddTtaFlag(flags, &flip_tta,
              "none, or flip: fuse with the mirror image's prediction");
   flags->Add("draw", &draw,
              "Write the image with the predicted pose here (PNG, JPG)");
@@ -77,35 +76,20 @@ void PredictCommandOptions::AddFlags(FlagTable* flags) {
              "training cache's; default: --cache's, else the model's recorded "
              "training crop, else 0, as in posereg cache)",
              "0");
-  flags->Add("resize", &resize,
-             "Crop: warp | keep_aspect_pad | keep_aspect_context (default: "
-             "--cache's, else warp)",
-             "warp");
-  flags->Add("border", &border,
-             "Crop: replicate | constant (default: --cache's, else replicate)",
-             "replicate");
+  AddEnumFlag(flags, "resize", &resize, augment::ParseResizeMode,
+              augment::ResizeModeName,
+              "warp, keep_aspect_pad, keep_aspect_context", "warp",
+              "Crop: warp | keep_aspect_pad | keep_aspect_context (default: "
+              "--cache's, else warp)");
+  AddEnumFlag(flags, "border", &border, augment::ParseBorderMode,
+              augment::BorderModeName, "replicate, constant", "replicate",
+              "Crop: replicate | constant (default: --cache's, else "
+              "replicate)");
 }
 
-// "x1,y1,x2,y2" -> four finite numbers.
-bool ParseBox(const std::string& text, augment::Box* box, std::string* error) {
-  std::stringstream in(text);
-  std::string item;
-  std::vector<double> values;
-  while (std::getline(in, item, ',')) {
-    char* end = nullptr;
-    const double v = std::strtod(item.c_str(), &end);
-    if (item.empty() || *end != '\0' || !std::isfinite(v)) {
-      *error = "--box='" + text + "': '" + item + "' is not a number";
-      return false;
-    }
-    values.push_back(v);
-  }
-  if (values.size() != 4 || (!text.empty() && text.back() == ',')) {
-    *error = "--box='" + text + "' must be four numbers x1,y1,x2,y2";
-    return false;
-  }
-  *box = {values[0], values[1], values[2], values[3]};
-  return true;
+// --box as the crop's box; Check() has made sure it has four numbers.
+augment::Box BoxOf(const std::vector<double>& box) {
+  return {box[0], box[1], box[2], box[3]};
 }
 
 std::string Angle(double degrees) {
@@ -147,15 +131,8 @@ bool ResolveCropOptions(const PredictCommandOptions& cmd,
     RecordedContextPadding(cmd.model, &crop->context_padding);
   }
   if (cmd.context_padding) crop->context_padding = *cmd.context_padding;
-  if (cmd.resize && !augment::ParseResizeMode(*cmd.resize, &crop->resize)) {
-    *error = "--resize='" + *cmd.resize +
-             "' is not warp, keep_aspect_pad or keep_aspect_context";
-    return false;
-  }
-  if (cmd.border && !augment::ParseBorderMode(*cmd.border, &crop->border)) {
-    *error = "--border='" + *cmd.border + "' is not replicate or constant";
-    return false;
-  }
+  if (cmd.resize) crop->resize = *cmd.resize;
+  if (cmd.border) crop->border = *cmd.border;
   return true;
 }
 
@@ -207,12 +184,9 @@ std::string PredictCommandOptions::Check() const {
   if (image.empty()) return "--image is required";
   if (box.empty()) return "--box=x1,y1,x2,y2 is required";
   if (class_name.empty()) return "--class is required";
-  if (tta != "flip" && tta != "none")
-    return "--tta: unknown value '" + tta + "' (none, flip)";
-  std::string error;
-  augment::Box parsed_box;
-  if (!ParseBox(box, &parsed_box, &error)) return error;
-  const std::string problem = augment::CheckBox(parsed_box);
+  if (box.size() != 4)
+    return "--box=" + ShowNumberList(box) + " must be four numbers x1,y1,x2,y2";
+  const std::string problem = augment::CheckBox(BoxOf(box));
   if (!problem.empty()) return "--box: " + problem;
   if (data::Pascal3dClassId(class_name) < 0)
     return "--class: unknown class '" + class_name + "'";
@@ -224,10 +198,9 @@ int RunPredict(int argc, char** argv) {
   if (const int status =
           ParseAndCheckCommandOptions("predict", argc, argv, &cmd))
     return status;
-  const bool flip_tta = cmd.tta == "flip";
+  const bool flip_tta = cmd.flip_tta;
   std::string error;
-  augment::Box box;
-  ParseBox(cmd.box, &box, &error);
+  const augment::Box box = BoxOf(cmd.box);
   const std::string& cls = cmd.class_name;
 
   // Inputs that are only files: checked before the network is loaded.

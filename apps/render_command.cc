@@ -5,7 +5,6 @@
 #include <cstdio>
 #include <iostream>
 #include <opencv2/imgcodecs.hpp>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -22,8 +21,7 @@ namespace posereg::apps {
 void RenderCommandOptions::AddFlags(FlagTable* flags) {
   render::RenderDatasetOptions& o = render;
   flags->Add("out", &o.out_dir, "Output dataset directory (PASCAL3D+ layout)");
-  flags->Add("classes", &classes,
-             "Comma-separated class names, or 'all' for the 12 classes");
+  AddSharedFlag(flags, "classes", &o.classes);
   flags->Add("images_per_class", &o.images_per_class,
              "Images to render per class");
   AddEnumFlag(flags, "sampler", &o.sampler, render::ParseSamplerKind,
@@ -89,23 +87,6 @@ void RenderCommandOptions::AddFlags(FlagTable* flags) {
 
 namespace {
 
-bool ParseClasses(const std::string& text, std::vector<int>* ids,
-                  std::string* error) {
-  ids->clear();
-  if (text == "all" || text.empty()) return true;
-  std::stringstream in(text);
-  std::string name;
-  while (std::getline(in, name, ',')) {
-    const int id = data::Pascal3dClassId(name);
-    if (id < 0) {
-      *error = "--classes: unknown class \"" + name + "\"";
-      return false;
-    }
-    ids->push_back(id);
-  }
-  return true;
-}
-
 bool WritePng(const std::string& path, const cv::Mat& image,
               std::string* error) {
   std::vector<uchar> bytes;
@@ -122,8 +103,6 @@ bool WritePng(const std::string& path, const cv::Mat& image,
 std::string RenderCommandOptions::Check(
     render::RenderDatasetOptions* resolved) const {
   render::RenderDatasetOptions o = render;
-  std::string error;
-  if (!ParseClasses(classes, &o.classes, &error)) return error;
   o.synth.height = o.synth.width;  // square images
   o.threads = Common().threads;
   o.show_progress = !Common().quiet;
@@ -133,7 +112,8 @@ std::string RenderCommandOptions::Check(
     return "--sheet_per_class must be >= 1 and --sheet_cell >= 32";
   // A contact sheet of fresh samples writes no dataset: only the
   // synthesizer's settings matter then.
-  error = FlagsExplain(*this, o.out_dir.empty() ? o.synth.Check() : o.Check());
+  const std::string error =
+      FlagsExplain(*this, o.out_dir.empty() ? o.synth.Check() : o.Check());
   if (error.empty() && resolved != nullptr) *resolved = o;
   return error;
 }

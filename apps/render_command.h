@@ -14,11 +14,9 @@ namespace posereg::apps {
 
 struct RenderCommandOptions {
   // Every dataset and synthesizer setting, its initial value the default;
-  // render.classes comes from `classes`, render.synth.height is --size like
-  // render.synth.width, and render.threads and render.show_progress are the
-  // common flags' (Check).
+  // render.synth.height is --size like render.synth.width, and render.threads
+  // and render.show_progress are the common flags' (Check).
   render::RenderDatasetOptions render;
-  std::string classes = "all";
   std::string contact_sheet;
   std::string dataset;
   int sheet_per_class = 6;

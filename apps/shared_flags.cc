@@ -3,8 +3,10 @@
 #include <glog/logging.h>
 
 #include <map>
+#include <sstream>
 
 #include "network/model_file.h"
+#include "src/data/pascal3d_types.h"
 
 namespace posereg::apps {
 namespace {
@@ -56,6 +58,56 @@ void AddSharedFlag(FlagTable* flags, const std::string& name, uint64_t* field) {
 
 void AddSharedFlag(FlagTable* flags, const std::string& name, bool* field) {
   flags->Add(name, field, Description(name));
+}
+
+void AddSharedFlag(FlagTable* flags, const std::string& name,
+                   std::vector<int>* class_ids) {
+  CHECK_EQ(name, "classes") << "no shared class-list flag --" << name;
+  FlagTable::Custom custom;
+  custom.parse = [class_ids](const std::string& text, std::string* error) {
+    std::vector<int> ids;
+    if (text != "all" && !text.empty()) {
+      std::stringstream in(text);
+      std::string class_name;
+      while (std::getline(in, class_name, ',')) {
+        const int id = data::Pascal3dClassId(class_name);
+        if (id < 0) {
+          std::string known;
+          for (const char* c : data::Pascal3dClasses())
+            known += (known.empty() ? "" : ", ") + std::string(c);
+          *error = "unknown class '" + class_name + "' (" + known + ")";
+          return false;
+        }
+        ids.push_back(id);
+      }
+    }
+    *class_ids = ids;
+    return true;
+  };
+  custom.show = [class_ids] {
+    if (class_ids->empty()) return std::string("all");
+    std::string names;
+    for (const int id : *class_ids)
+      names += (names.empty() ? "" : ",") +
+               std::string(data::Pascal3dClasses().at(id));
+    return names;
+  };
+  flags->AddCustom(name, custom, Description(name));
+}
+
+void AddTtaFlag(FlagTable* flags, bool* flip, const std::string& help) {
+  flags->AddCustom("tta",
+                   {"string",
+                    [flip](const std::string& text, std::string* error) {
+                      if (text != "none" && text != "flip") {
+                        *error = "unknown value '" + text + "' (none, flip)";
+                        return false;
+                      }
+                      *flip = text == "flip";
+                      return true;
+                    },
+                    [flip] { return std::string(*flip ? "flip" : "none"); }},
+                   help);
 }
 
 void AddContextPaddingFlag(FlagTable* flags, std::optional<double>* field) {

@@ -7,18 +7,28 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "apps/flags.h"
 
 namespace posereg::apps {
 
 // name: out, model, cache, val_cache, heads, dataset, split, filter,
-// classes, backgrounds, layer (strings), seed (uint64), float16 (bool); any
-// other name is a programming error.
+// backgrounds, layer (strings), seed (uint64), float16 (bool), classes
+// (class ids); any other name is a programming error.
 void AddSharedFlag(FlagTable* flags, const std::string& name,
                    std::string* field);
+// --classes: comma-separated PASCAL3D+ class names into their ids
+// (data::Pascal3dClasses order), 'all' or empty for none (the 12 classes);
+// an unknown name is refused with the list of valid ones.
+void AddSharedFlag(FlagTable* flags, const std::string& name,
+                   std::vector<int>* class_ids);
 void AddSharedFlag(FlagTable* flags, const std::string& name, uint64_t* field);
 void AddSharedFlag(FlagTable* flags, const std::string& name, bool* field);
+// --tta=none|flip (test-time augmentation): *flip is true for flip, the
+// fusion of a prediction with its mirror image's (src/train/flip_tta.h).
+// `help` says what the command does with it.
+void AddTtaFlag(FlagTable* flags, bool* flip, const std::string& help);
 // --context_padding: unset unless given (ContextPaddingFor).
 void AddContextPaddingFlag(FlagTable* flags, std::optional<double>* field);
 

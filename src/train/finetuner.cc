@@ -521,6 +521,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     // the flip-augmented cache the heads were fitted on does: with the direct
     // crops alone the fitted heads' loss doubled before any step).
     const int crops_per_sample = o.flip ? 2 : 1;
+    // One buffer for every head's features, reused across recomputations
+    // (fresh memory is slow to touch on this machine).
+    std::vector<float> head_features;
     auto recompute_head_statistics = [&]() {
       model.SetTraining(false);
       const int64_t feature_dim = heads.feature_dim;
@@ -542,7 +545,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           for (int k = 0; k < crops_per_sample; ++k) mine.emplace_back(i, k);
         }
         if (mine.empty()) continue;
-        std::vector<float> feats(mine.size() * feature_dim);
+        head_features.resize(mine.size() * feature_dim);
         for (size_t begin = 0; begin < mine.size(); begin += batch) {
           const int rows =
               static_cast<int>(std::min<size_t>(batch, mine.size() - begin));
@@ -555,9 +558,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           const network::Tensor& f = feature_net->Forward(
               images.ViewAs(network::Shape{rows, 3, side, side}));
           std::copy_n(f.data(), rows * feature_dim,
-                      feats.data() + begin * feature_dim);
+                      head_features.data() + begin * feature_dim);
         }
-        RecomputeBatchNormStatistics(head_pointers[h], feats.data(),
+        RecomputeBatchNormStatistics(head_pointers[h], head_features.data(),
                                      static_cast<int64_t>(mine.size()));
       }
     };

@@ -435,7 +435,7 @@ TEST_F(CacheCliTest, BadInputIsOneClearLineAndLeavesNoCache) {
        "--crop_size=128 does not match the input of " + *root_ +
            "/model.h5 (96x96)"},
       {Common() + " --augment=rotate",
-       "--augment='rotate' is not one of none, flip, pose_jitter"},
+       "--augment: unknown value 'rotate' (none, flip, pose_jitter)"},
       {Common() + " --augment=pose_jitter --jitter=tilt=3:1:1",
        "jitter 'tilt' range 3:1:1 has min > max"},
       {Common() + " --split=pascal_val", "pascal_val"},

@@ -7,6 +7,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -253,6 +254,61 @@ TEST(CliTest, HelpAndVersionRejectUnknownFlags) {
     EXPECT_EQ(r.exit_code, 2) << command;
     EXPECT_THAT(r.err, HasSubstr("unknown flag --bogus")) << command;
   }
+}
+
+// A kind of value several commands take is parsed by one flag type
+// (apps/flags.h, apps/shared_flags.h): each command refuses a bad value with
+// the same one-line message, before it reads any file.
+TEST(CliTest, SharedValueKindsRefuseBadValuesWithOneMessage) {
+  const std::string all_classes =
+      "(aeroplane, bicycle, boat, bottle, bus, car, chair, diningtable, "
+      "motorbike, sofa, train, tvmonitor)";
+  struct Case {
+    std::string args;
+    std::string message;
+  };
+  const std::vector<Case> cases = {
+      {"render --out=unused --classes=car,truck",
+       "--classes: unknown class 'truck' " + all_classes},
+      {"cache --classes=plane", "--classes: unknown class 'plane' "},
+      {"finetune --classes=truck", "--classes: unknown class 'truck' "},
+      {"eval --tta=twice", "--tta: unknown value 'twice' (none, flip)"},
+      {"predict --tta=mirror", "--tta: unknown value 'mirror' (none, flip)"},
+      {"import --mean=104,x,123", "--mean: 'x' is not a number"},
+      {"import --mean=104,117,", "--mean: '' is not a number"},
+      {"predict --box=1,2,,4", "--box: '' is not a number"},
+      {"fit --weight_decay=1,nan", "--weight_decay: 'nan' is not a number"},
+      {"fit --weight_decay=1,-3",
+       "--weight_decay: '-3' is not a non-negative number"},
+      {"import --match=fuzzy",
+       "--match: unknown value 'fuzzy' (auto, name, order)"},
+      {"predict --resize=stretch",
+       "--resize: unknown value 'stretch' (warp, keep_aspect_pad, "
+       "keep_aspect_context)"},
+      {"cache --border=mirror",
+       "--border: unknown value 'mirror' (replicate, constant)"},
+      {"cache --no_azimuth=drop",
+       "--no_azimuth: unknown value 'drop' (tilt_flip, skip)"},
+  };
+  for (const Case& c : cases) {
+    SCOPED_TRACE(c.args);
+    const RunResult r = RunPosereg(c.args);
+    EXPECT_NE(r.exit_code, 0);
+    EXPECT_THAT(r.err, HasSubstr(c.message));
+    EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+  }
+}
+
+// A parsed value is shown the way it reads back: --help prints each
+// default in the form the flag accepts.
+TEST(CliTest, ParsedDefaultsArePrintedInTheFormTheFlagReads) {
+  const std::string& cache = CommandHelp("cache").out;
+  EXPECT_THAT(cache,
+              HasSubstr("default: \"tilt=-4:4:1,azimuth=-2:2:0.5,flip=1\""));
+  EXPECT_THAT(cache, HasSubstr("default: \"all\""));
+  EXPECT_THAT(cache, HasSubstr("default: \"tilt_flip\""));
+  EXPECT_THAT(CommandHelp("predict").out, HasSubstr("default: \"none\""));
+  EXPECT_THAT(CommandHelp("import").out, HasSubstr("default: \"auto\""));
 }
 
 }  // namespace
