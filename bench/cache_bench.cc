@@ -84,12 +84,6 @@ bool SaveRandomModel(const std::string& arch, const std::string& path,
   return network::SaveModel(path, *net, metadata, error);
 }
 
-double ProcessCpuSeconds() {
-  timespec t;
-  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
-  return t.tv_sec + 1e-9 * t.tv_nsec;
-}
-
 struct Rate {
   double rows_per_second = 0;      // wall clock
   double rows_per_cpu_second = 0;  // process CPU time (all threads)
@@ -127,11 +121,6 @@ Rate BareForwardRate(const std::string& model_path, const std::string& layer,
   const double cpu = ProcessCpuSeconds() - cpu_start;
   if (sink == 12345.678f) std::fprintf(stderr, " ");
   return {batch * batches / seconds, batch * batches / cpu};
-}
-
-double LoadAverage() {
-  double load[1] = {0};
-  return getloadavg(load, 1) == 1 ? load[0] : -1;
 }
 
 double ThreadCpuSeconds() {

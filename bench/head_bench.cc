@@ -14,7 +14,6 @@
 // `steps`), and one line for Adam alone.
 //   head_bench [--steps=N] [--threads=T] [--batches=64,256] [--per_layer]
 #include <omp.h>
-#include <sys/resource.h>
 
 #include <Eigen/Core>
 #include <algorithm>
@@ -36,24 +35,9 @@ namespace {
 using namespace posereg::network;
 using posereg::bench::Clock;
 using posereg::bench::Flag;
+using posereg::bench::LoadAverage;
+using posereg::bench::ProcessCpuSeconds;
 using posereg::bench::Seconds;
-
-// CPU time (user + system) of all threads of this process, in seconds: on a
-// machine shared with other work the wall-clock time of a step includes the
-// time its threads waited for a core, the CPU time does not (it does include
-// OpenMP threads spin-waiting), so both are reported.
-double CpuSeconds() {
-  rusage usage;
-  getrusage(RUSAGE_SELF, &usage);
-  return usage.ru_utime.tv_sec + usage.ru_stime.tv_sec +
-         1e-6 * (usage.ru_utime.tv_usec + usage.ru_stime.tv_usec);
-}
-
-// The 1-minute load average (other processes competing for the cores).
-double Load() {
-  double load[1] = {0};
-  return getloadavg(load, 1) == 1 ? load[0] : -1;
-}
 
 void Run(int batch, int steps, int threads, bool per_layer) {
   PoseHeadOptions options;
@@ -76,7 +60,7 @@ void Run(int batch, int steps, int threads, bool per_layer) {
   double forward = 0, backward = 0, update = 0, cpu = 0;
   const int warmup = 3;
   for (int step = 0; step < warmup + steps; ++step) {
-    const double cpu0 = CpuSeconds();
+    const double cpu0 = ProcessCpuSeconds();
     const auto t0 = Clock::now();
     const Tensor& y = net.Forward(x);
     for (int64_t i = 0; i < y.size(); ++i) grad[i] = y[i] - target[i];
@@ -86,7 +70,7 @@ void Run(int batch, int steps, int threads, bool per_layer) {
     adam.Step(1e-4);
     const auto t3 = Clock::now();
     if (step >= warmup) {
-      cpu += CpuSeconds() - cpu0;
+      cpu += ProcessCpuSeconds() - cpu0;
       forward += Seconds(t0, t1);
       backward += Seconds(t1, t2);
       update += Seconds(t2, t3);
@@ -107,7 +91,7 @@ void Run(int batch, int steps, int threads, bool per_layer) {
       (fwd_flops + bwd_flops) / per_step * 1e-9, forward / steps * 1e3,
       backward / steps * 1e3, update / steps * 1e3,
       fwd_flops / (forward / steps) * 1e-9,
-      bwd_flops / (backward / steps) * 1e-9, cpu / steps * 1e3, Load());
+      bwd_flops / (backward / steps) * 1e-9, cpu / steps * 1e3, LoadAverage());
   std::fflush(stdout);
   if (!per_layer) return;
   const Tensor& y = net.Forward(x);

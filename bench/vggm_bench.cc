@@ -12,7 +12,6 @@
 //   vggm_bench [--batches=1,8] [--repeats=N] [--threads=T] [--arch=PATH]
 //              [--per_layer]
 #include <omp.h>
-#include <sys/resource.h>
 
 #include <Eigen/Core>
 #include <algorithm>
@@ -34,24 +33,9 @@ namespace {
 using namespace posereg::network;
 using posereg::bench::Clock;
 using posereg::bench::Flag;
+using posereg::bench::LoadAverage;
+using posereg::bench::ProcessCpuSeconds;
 using posereg::bench::Seconds;
-
-// CPU time (user + system) of all threads of this process, in seconds: on a
-// machine shared with other work the wall-clock time includes the time the
-// threads waited for a core, the CPU time does not (it does include threads
-// spin-waiting), so both are reported.
-double CpuSeconds() {
-  rusage usage;
-  getrusage(RUSAGE_SELF, &usage);
-  return usage.ru_utime.tv_sec + usage.ru_stime.tv_sec +
-         1e-6 * (usage.ru_utime.tv_usec + usage.ru_stime.tv_usec);
-}
-
-// The 1-minute load average (other processes competing for the cores).
-double Load() {
-  double load[1] = {0};
-  return getloadavg(load, 1) == 1 ? load[0] : -1;
-}
 
 }  // namespace
 
@@ -99,15 +83,15 @@ int main(int argc, char** argv) {
     double ours_best = 1e30, theirs_best = 1e30;
     double ours_cpu = 0, theirs_cpu = 0;  // mean CPU seconds per batch
     for (int r = 0; r < repeats; ++r) {
-      const double c0 = CpuSeconds();
+      const double c0 = ProcessCpuSeconds();
       auto t0 = Clock::now();
       net->Forward(x);
       auto t1 = Clock::now();
-      const double c1 = CpuSeconds();
+      const double c1 = ProcessCpuSeconds();
       model.setInput(blob);
       theirs = model.forward().clone();
       auto t2 = Clock::now();
-      const double c2 = CpuSeconds();
+      const double c2 = ProcessCpuSeconds();
       ours_best = std::min(ours_best, Seconds(t0, t1));
       theirs_best = std::min(theirs_best, Seconds(t1, t2));
       ours_cpu += (c1 - c0) / repeats;
@@ -129,7 +113,7 @@ int main(int argc, char** argv) {
           "\"images_per_s\":%.2f,\"mean_cpu_ms_per_batch\":%.2f,"
           "\"load\":%.2f}\n",
           impl == 0 ? "posereg" : "opencv", batch, threads, repeats, t * 1e3,
-          batch / t, cpu * 1e3, Load());
+          batch / t, cpu * 1e3, LoadAverage());
     }
     std::printf(
         "{\"bench\":\"vggm_forward\",\"check\":\"output_agreement\","

@@ -27,6 +27,7 @@
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/random_model.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
@@ -119,18 +120,7 @@ class CacheCliTest : public ::testing::Test {
         *root_);
     ASSERT_EQ(r.exit_code, 0) << r.err;
     std::string error;
-    auto net = network::Network::FromFile(
-        std::string(POSEREG_SOURCE_DIR) + "/data/arch/vggm_small.json", &error);
-    ASSERT_TRUE(net) << error;
-    net->InitializeParameters(9);
-    network::ModelMetadata metadata;
-    metadata.has_preprocessing = true;
-    metadata.preprocessing.mean = {104, 117, 123};
-    metadata.preprocessing.scale = 1.0 / 64;
-    metadata.preprocessing.input_height = metadata.preprocessing.input_width =
-        96;
-    ASSERT_TRUE(
-        network::SaveModel(*root_ + "/model.h5", *net, metadata, &error))
+    ASSERT_TRUE(test_util::SaveRandomModel(*root_ + "/model.h5", 9, &error))
         << error;
   }
   static void TearDownTestSuite() {

@@ -20,6 +20,7 @@
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
 #include "tests/fixtures/network_difference.h"
+#include "tests/fixtures/random_model.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::train {
@@ -53,20 +54,7 @@ class FinetuneRunTest : public ::testing::Test {
                          "/data --classes=car,chair --images_per_class=24 "
                          "--size=96 --split=train --seed=5 --quiet"),
               0);
-    network::ArchitectureSpec spec;
-    ASSERT_TRUE(network::LoadArchitecture(
-        std::string(POSEREG_SOURCE_DIR) + "/data/arch/vggm_small.json", &spec,
-        &error))
-        << error;
-    network::Network net(spec);
-    net.InitializeParameters(9);
-    network::ModelMetadata metadata;
-    metadata.has_preprocessing = true;
-    metadata.preprocessing.mean = {104, 117, 123};
-    metadata.preprocessing.scale = 1.0 / 64;
-    metadata.preprocessing.input_height = metadata.preprocessing.input_width =
-        96;
-    ASSERT_TRUE(network::SaveModel(dir_ + "/model.h5", net, metadata, &error))
+    ASSERT_TRUE(test_util::SaveRandomModel(dir_ + "/model.h5", 9, &error))
         << error;
     ASSERT_EQ(
         RunPosereg("cache --dataset=" + dir_ +

@@ -38,6 +38,8 @@
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
 #include "tests/cli_test_util.h"
+#include "tests/fixtures/cache_keys.h"
+#include "tests/fixtures/random_model.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::apps {
@@ -50,21 +52,6 @@ int RunCommand(const std::string& args, std::string* output) {
   return test_util::RunPosereg(args, output);
 }
 
-void SaveRandomModel(const std::string& path, uint64_t seed) {
-  std::string error;
-  auto net = network::Network::FromFile(
-      std::string(POSEREG_SOURCE_DIR) + "/data/arch/vggm_small.json", &error);
-  ASSERT_TRUE(net) << error;
-  net->InitializeParameters(seed);
-  network::ModelMetadata metadata;
-  metadata.has_preprocessing = true;
-  metadata.preprocessing.mean = {104.0, 117.0, 123.0};
-  metadata.preprocessing.scale = 1.0 / 64;
-  metadata.preprocessing.channel_order = "BGR";
-  metadata.preprocessing.input_height = metadata.preprocessing.input_width = 96;
-  ASSERT_TRUE(network::SaveModel(path, *net, metadata, &error)) << error;
-}
-
 Eigen::Matrix3d MatrixFromJson(const nlohmann::json& j) {
   Eigen::Matrix3d m;
   for (int r = 0; r < 3; ++r) {
@@ -73,19 +60,9 @@ Eigen::Matrix3d MatrixFromJson(const nlohmann::json& j) {
   return m;
 }
 
-// Objects and cache rows keyed "<class>/<sample id>".
-std::string Key(int class_id, const std::string& sample_id) {
-  return std::string(data::Pascal3dClasses()[class_id]) + "/" + sample_id;
-}
-std::string CacheKey(const features::FeatureCache& cache, int64_t i) {
-  return Key(
-      data::Pascal3dClassId(cache.metadata.class_names[cache.class_ids[i]]),
-      cache.sample_ids[i]);
-}
-
-double MaxAbsDiff(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
-  return (a - b).cwiseAbs().maxCoeff();
-}
+using test_util::CacheRowKey;
+using test_util::MaxAbsDifference;
+using test_util::ObjectKey;
 
 std::string BoxFlag(const std::array<double, 4>& b) {
   std::ostringstream s;
@@ -109,8 +86,11 @@ class PredictCliTest : public ::testing::Test {
                    &out),
         0)
         << out;
-    SaveRandomModel(Dir("model.h5"), 7);
-    SaveRandomModel(Dir("other_model.h5"), 8);
+    std::string error;
+    ASSERT_TRUE(test_util::SaveRandomModel(Dir("model.h5"), 7, &error))
+        << error;
+    ASSERT_TRUE(test_util::SaveRandomModel(Dir("other_model.h5"), 8, &error))
+        << error;
     const std::string cache =
         "cache --dataset=" + Dir("ds") +
         " --split=imagenet_train --model=" + Dir("model.h5") +
@@ -162,7 +142,7 @@ class PredictCliTest : public ::testing::Test {
     EXPECT_TRUE(data::ListSamples(d, filter, &list, &error)) << error;
     // Image ids repeat across classes (car/train_000000, chair/train_000000).
     std::map<std::string, data::ObjectSample> by_id;
-    for (const auto& o : list) by_id[Key(o.class_id, o.sample_id)] = o;
+    for (const auto& o : list) by_id[ObjectKey(o.class_id, o.sample_id)] = o;
     return by_id;
   }
 
@@ -202,7 +182,7 @@ class PredictCliTest : public ::testing::Test {
       const features::FeatureCache& cache) {
     std::map<std::string, int64_t> rows;
     for (int64_t i = 0; i < cache.num_samples; ++i)
-      rows[CacheKey(cache, i)] = i;
+      rows[CacheRowKey(cache, i)] = i;
     return rows;
   }
 
@@ -222,14 +202,15 @@ TEST_F(PredictCliTest, PrintedRotationEqualsHeadOnCachedFeature) {
     ASSERT_TRUE(rows.count(id)) << id;
     const nlohmann::json j = PredictJson(PredictArgs(object));
     const Eigen::Matrix3d R = MatrixFromJson(j["rotation"]);
-    EXPECT_LT(MaxAbsDiff(R, Cached(heads, cache, rows.at(id))), 1e-4) << id;
+    EXPECT_LT(MaxAbsDifference(R, Cached(heads, cache, rows.at(id))), 1e-4)
+        << id;
     EXPECT_EQ(j["tta"], "none");
     // azimuth, elevation, theta (degrees) map back to the printed matrix.
     const Eigen::Matrix3d rebuilt =
         so3::ViewpointToRotation(so3::DegToRad(j["azimuth"].get<double>()),
                                  so3::DegToRad(j["elevation"].get<double>()),
                                  so3::DegToRad(j["theta"].get<double>()));
-    EXPECT_LT(MaxAbsDiff(rebuilt, R), 1e-9) << id;
+    EXPECT_LT(MaxAbsDifference(rebuilt, R), 1e-9) << id;
     printed.push_back(R);
   }
   ASSERT_EQ(printed.size(), 4u);
@@ -271,16 +252,16 @@ TEST_F(PredictCliTest, TextOutputShowsTheSameRotationAndAngles) {
     std::sscanf(line.c_str(), "theta: %lf", &th);
   }
   ASSERT_EQ(row, 3) << out;
-  EXPECT_LT(MaxAbsDiff(R, MatrixFromJson(j["rotation"])), 1e-8);
+  EXPECT_LT(MaxAbsDifference(R, MatrixFromJson(j["rotation"])), 1e-8);
   EXPECT_NEAR(az, j["azimuth"].get<double>(), 1e-6);
   EXPECT_NEAR(el, j["elevation"].get<double>(), 1e-6);
   EXPECT_NEAR(th, j["theta"].get<double>(), 1e-6);
   // The printed (rounded) angles still map back to the printed matrix.
-  EXPECT_LT(
-      MaxAbsDiff(so3::ViewpointToRotation(so3::DegToRad(az), so3::DegToRad(el),
-                                          so3::DegToRad(th)),
-                 R),
-      1e-6);
+  EXPECT_LT(MaxAbsDifference(
+                so3::ViewpointToRotation(so3::DegToRad(az), so3::DegToRad(el),
+                                         so3::DegToRad(th)),
+                R),
+            1e-6);
 }
 
 TEST_F(PredictCliTest, FlipTtaPrintsMidpointOfDirectAndMappedBackMirror) {
@@ -300,7 +281,7 @@ TEST_F(PredictCliTest, FlipTtaPrintsMidpointOfDirectAndMappedBackMirror) {
         direct *
         so3::Exp(Eigen::Vector3d(
             0.5 * so3::Log(Eigen::Matrix3d(direct.transpose() * back))));
-    EXPECT_LT(MaxAbsDiff(R, midpoint), 1e-4) << id;
+    EXPECT_LT(MaxAbsDifference(R, midpoint), 1e-4) << id;
     const double half = 0.5 * so3::GeodesicDistance(direct, back);
     EXPECT_GT(so3::RadToDeg(half), 0.25)
         << id << ": direct and mirror should disagree";
@@ -310,7 +291,7 @@ TEST_F(PredictCliTest, FlipTtaPrintsMidpointOfDirectAndMappedBackMirror) {
         so3::ViewpointToRotation(so3::DegToRad(j["azimuth"].get<double>()),
                                  so3::DegToRad(j["elevation"].get<double>()),
                                  so3::DegToRad(j["theta"].get<double>()));
-    EXPECT_LT(MaxAbsDiff(rebuilt, R), 1e-9) << id;
+    EXPECT_LT(MaxAbsDifference(rebuilt, R), 1e-9) << id;
   }
 }
 
@@ -323,19 +304,22 @@ TEST_F(PredictCliTest, CacheFlagAppliesTheTrainingCropSettings) {
     const Eigen::Matrix3d expected = Cached(heads, cache, rows.at(id));
     const nlohmann::json from_cache =
         PredictJson(PredictArgs(object) + " --cache=" + Dir("context.h5"));
-    EXPECT_LT(MaxAbsDiff(MatrixFromJson(from_cache["rotation"]), expected),
-              1e-4)
+    EXPECT_LT(
+        MaxAbsDifference(MatrixFromJson(from_cache["rotation"]), expected),
+        1e-4)
         << id;
     EXPECT_EQ(from_cache["crop"]["resize"], "keep_aspect_context");
     const nlohmann::json from_flags =
         PredictJson(PredictArgs(object) +
                     " --context_padding=0.15 --resize=keep_aspect_context");
-    EXPECT_LT(MaxAbsDiff(MatrixFromJson(from_flags["rotation"]), expected),
-              1e-4)
+    EXPECT_LT(
+        MaxAbsDifference(MatrixFromJson(from_flags["rotation"]), expected),
+        1e-4)
         << id;
     // posereg cache's defaults (no context, warp) give other features.
     const nlohmann::json defaults = PredictJson(PredictArgs(object));
-    EXPECT_GT(MaxAbsDiff(MatrixFromJson(defaults["rotation"]), expected), 1e-3)
+    EXPECT_GT(MaxAbsDifference(MatrixFromJson(defaults["rotation"]), expected),
+              1e-3)
         << id;
   }
 }

@@ -32,6 +32,7 @@
 #include "src/render/synthesizer.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
+#include "tests/fixtures/random_model.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::features {
@@ -62,23 +63,15 @@ render::RenderDatasetOptions RenderOptions(const std::string& dir) {
   return o;
 }
 
-// A randomly initialised network saved with preprocessing metadata.
+// A randomly initialised network of `arch` saved with preprocessing
+// metadata (recorded input side: the network's, or preprocessing_side).
 void SaveRandomModel(const std::string& arch, const std::string& path,
                      uint64_t seed, int preprocessing_side = -1) {
+  test_util::RandomModelOptions options;
+  options.arch = arch;
+  options.input_side = preprocessing_side;
   std::string error;
-  auto net = network::Network::FromFile(arch, &error);
-  ASSERT_TRUE(net) << error;
-  net->InitializeParameters(seed);
-  network::ModelMetadata metadata;
-  metadata.has_preprocessing = true;
-  metadata.preprocessing.mean = {104.0, 117.0, 123.0};
-  metadata.preprocessing.scale = 1.0 / 64;
-  metadata.preprocessing.channel_order = "BGR";
-  const int side = net->input_shape().rank() == 3 ? net->input_shape()[1] : 0;
-  metadata.preprocessing.input_height = metadata.preprocessing.input_width =
-      preprocessing_side >= 0 ? preprocessing_side : side;
-  metadata.source = "cache_builder_test random init";
-  ASSERT_TRUE(network::SaveModel(path, *net, metadata, &error)) << error;
+  ASSERT_TRUE(test_util::SaveRandomModel(path, seed, &error, options)) << error;
 }
 
 class CacheBuilderTest : public ::testing::Test {

@@ -34,6 +34,8 @@
 #include "src/train/flip_tta.h"
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
+#include "tests/fixtures/cache_keys.h"
+#include "tests/fixtures/random_model.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
 namespace posereg::train {
@@ -44,34 +46,18 @@ using ::testing::HasSubstr;
 
 constexpr int kCar = 5, kChair = 6;
 
-// Objects and cache rows keyed "<class>/<sample id>".
-std::string Key(int class_id, const std::string& sample_id) {
-  return std::string(data::Pascal3dClasses()[class_id]) + "/" + sample_id;
-}
-std::string CacheKey(const features::FeatureCache& cache, int64_t i) {
-  return Key(
-      data::Pascal3dClassId(cache.metadata.class_names[cache.class_ids[i]]),
-      cache.sample_ids[i]);
-}
+using test_util::CacheRowKey;
+using test_util::MaxAbsDifference;
+using test_util::ObjectKey;
 
-double MaxAbsDiff(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
-  return (a - b).cwiseAbs().maxCoeff();
-}
-
+// RGB input, to exercise the channel swap.
 void SaveRandomModel(const std::string& path, uint64_t seed,
                      bool with_preprocessing = true) {
+  test_util::RandomModelOptions options;
+  options.with_preprocessing = with_preprocessing;
+  options.channel_order = "RGB";
   std::string error;
-  auto net = network::Network::FromFile(
-      std::string(POSEREG_SOURCE_DIR) + "/data/arch/vggm_small.json", &error);
-  ASSERT_TRUE(net) << error;
-  net->InitializeParameters(seed);
-  network::ModelMetadata metadata;
-  metadata.has_preprocessing = with_preprocessing;
-  metadata.preprocessing.mean = {104.0, 117.0, 123.0};
-  metadata.preprocessing.scale = 1.0 / 64;
-  metadata.preprocessing.channel_order = "RGB";  // exercise the swap
-  metadata.preprocessing.input_height = metadata.preprocessing.input_width = 96;
-  ASSERT_TRUE(network::SaveModel(path, *net, metadata, &error)) << error;
+  ASSERT_TRUE(test_util::SaveRandomModel(path, seed, &error, options)) << error;
 }
 
 // Random heads (one hidden layer with BatchNorm) for the given classes; a
@@ -176,7 +162,7 @@ class PredictorTest : public ::testing::Test {
     EXPECT_TRUE(data::ListSamples(d, filter, &list, &error)) << error;
     // Image ids repeat across classes (car/train_000000, chair/train_000000).
     std::map<std::string, data::ObjectSample> by_id;
-    for (const auto& o : list) by_id[Key(o.class_id, o.sample_id)] = o;
+    for (const auto& o : list) by_id[ObjectKey(o.class_id, o.sample_id)] = o;
     return by_id;
   }
 
@@ -219,7 +205,7 @@ class PredictorTest : public ::testing::Test {
     int checked = 0;
     std::vector<Eigen::Matrix3d> seen;
     for (int64_t i = 0; i < cache.num_samples; ++i) {
-      const auto it = objects.find(CacheKey(cache, i));
+      const auto it = objects.find(CacheRowKey(cache, i));
       if (it == objects.end()) continue;  // a mirror sample
       const data::ObjectSample& object = it->second;
       const cv::Mat image = cv::imread(object.image_path, cv::IMREAD_COLOR);
@@ -231,8 +217,9 @@ class PredictorTest : public ::testing::Test {
           predictor->Predict(image, object.bbox, cls, false, &p, &error))
           << error;
       const Eigen::Matrix3d expected = CachedPrediction(heads, cache, i);
-      EXPECT_LT(MaxAbsDiff(p.rotation, expected), 1e-4) << object.sample_id;
-      EXPECT_LT(MaxAbsDiff(p.direct, expected), 1e-4) << object.sample_id;
+      EXPECT_LT(MaxAbsDifference(p.rotation, expected), 1e-4)
+          << object.sample_id;
+      EXPECT_LT(MaxAbsDifference(p.direct, expected), 1e-4) << object.sample_id;
       // The features themselves, relative to their scale.
       cv::Mat crop_image;
       ASSERT_TRUE(predictor->RenderCrop(image, object.bbox, false, &crop_image,
@@ -302,12 +289,13 @@ TEST_F(PredictorTest, CropSettingsFromTheCacheReproduceItsFeatures) {
   const features::FeatureCache cache =
       features::ReadFeatureCache(PaddedCache());
   const auto objects = Objects();
-  const data::ObjectSample& object = objects.at(CacheKey(cache, 0));
+  const data::ObjectSample& object = objects.at(CacheRowKey(cache, 0));
   Prediction p;
   ASSERT_TRUE(wrong->Predict(cv::imread(object.image_path), object.bbox,
                              data::Pascal3dClasses()[object.class_id], false,
                              &p, &error));
-  EXPECT_GT(MaxAbsDiff(p.rotation, CachedPrediction(heads, cache, 0)), 1e-3);
+  EXPECT_GT(MaxAbsDifference(p.rotation, CachedPrediction(heads, cache, 0)),
+            1e-3);
 }
 
 TEST_F(PredictorTest, FlipTtaIsTheMidpointOfDirectAndMappedBackMirror) {
@@ -316,7 +304,8 @@ TEST_F(PredictorTest, FlipTtaIsTheMidpointOfDirectAndMappedBackMirror) {
   HeadSet heads = LoadHeads(Heads());
   const features::FeatureCache cache = features::ReadFeatureCache(Cache());
   std::map<std::string, int64_t> row;
-  for (int64_t i = 0; i < cache.num_samples; ++i) row[CacheKey(cache, i)] = i;
+  for (int64_t i = 0; i < cache.num_samples; ++i)
+    row[CacheRowKey(cache, i)] = i;
   int checked = 0;
   for (const auto& [id, object] : Objects()) {
     ASSERT_TRUE(row.count(id) && row.count(id + kMirrorSuffix)) << id;
@@ -331,15 +320,15 @@ TEST_F(PredictorTest, FlipTtaIsTheMidpointOfDirectAndMappedBackMirror) {
     const Eigen::Matrix3d direct = CachedPrediction(heads, cache, row[id]);
     const Eigen::Matrix3d mirrored =
         CachedPrediction(heads, cache, row[id + kMirrorSuffix]);
-    EXPECT_LT(MaxAbsDiff(p.direct, direct), 1e-4) << id;
-    EXPECT_LT(MaxAbsDiff(p.mirrored, mirrored), 1e-4) << id;
+    EXPECT_LT(MaxAbsDifference(p.direct, direct), 1e-4) << id;
+    EXPECT_LT(MaxAbsDifference(p.mirrored, mirrored), 1e-4) << id;
     // Geodesic midpoint of P and FlipRotation(P'): P Exp(Log(P^T Q) / 2).
     const Eigen::Matrix3d back = so3::FlipRotation(mirrored);
     const Eigen::Matrix3d midpoint =
         direct *
         so3::Exp(Eigen::Vector3d(
             0.5 * so3::Log(Eigen::Matrix3d(direct.transpose() * back))));
-    EXPECT_LT(MaxAbsDiff(p.rotation, midpoint), 1e-4) << id;
+    EXPECT_LT(MaxAbsDifference(p.rotation, midpoint), 1e-4) << id;
     const double d_total = so3::GeodesicDistance(direct, back);
     EXPECT_NEAR(so3::GeodesicDistance(p.rotation, direct), d_total / 2, 1e-4)
         << id;
@@ -391,7 +380,7 @@ TEST_F(PredictorTest, AnglesMapBackToTheRotation) {
       const Eigen::Matrix3d rebuilt = so3::ViewpointToRotation(
           so3::DegToRad(p.azimuth_deg), so3::DegToRad(p.elevation_deg),
           so3::DegToRad(p.theta_deg));
-      EXPECT_LT(MaxAbsDiff(rebuilt, p.rotation), 1e-9) << id;
+      EXPECT_LT(MaxAbsDifference(rebuilt, p.rotation), 1e-9) << id;
       EXPECT_GE(p.azimuth_deg, 0);
       EXPECT_LT(p.azimuth_deg, 360);
       EXPECT_LE(std::abs(p.elevation_deg), 90);
