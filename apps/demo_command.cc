@@ -122,31 +122,19 @@ std::string DemoCommandOptions::Check() const {
   return "";
 }
 
-int RunDemo(int argc, char** argv) {
-  DemoCommandOptions demo;
-  if (const int status = ParseAndCheckCommandOptions("demo", argc, argv, &demo))
-    return status;
-  const Clock::time_point start = Clock::now();
-  const std::string out = demo.out.empty() ? "posereg_demo" : demo.out;
-  const std::string model = demo.model.empty() ? DefaultModel() : demo.model;
-  const Scale scale =
-      demo.tiny
-          ? Scale{{data::Pascal3dClassId("car"), data::Pascal3dClassId("chair"),
-                   data::Pascal3dClassId("bus")},
-                  300,
-                  60,
-                  40,
-                  40,
-                  "256,64",
-                  50,
-                  150,
-                  900,
-                  2}
-          : Scale{{}, 480, 80, 80, 60, "256,64", 50, 150, 1440, 2};
-  std::string pose_list = demo.test_poses;
-  if (pose_list.empty() && !demo.tiny) pose_list = DefaultPoseList();
-  std::string error;
-  if (!util::MakeDirectories(out, &error)) return Fail("demo: " + error);
+// One step of the demo: a command's arguments (its options struct's
+// ToArgs), run as a child.
+struct Step {
+  std::string title;
+  std::vector<std::string> args;
+};
+
+// The demo's commands in order, writing under `out` (the dataset in
+// out/data).
+bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
+               const std::string& out, const std::string& model,
+               const std::string& pose_list, std::vector<Step>* result,
+               std::string* error) {
   const std::string data = out + "/data";
   // Every step is a command's options struct, run as a child (ToArgs).
   using render::SamplerKind;
@@ -190,8 +178,10 @@ int RunDemo(int argc, char** argv) {
   fit_ceres.val_cache = out + "/val_fc6.h5";
   fit_ceres.out = out + "/heads.h5";
   fit_ceres.fit.solver = train::Solver::kCeresLbfgs;
-  if (!train::ParseHiddenSizes(scale.hidden, &fit_ceres.fit.hidden, &error))
-    return Fail("demo: hidden: " + error);
+  if (!train::ParseHiddenSizes(scale.hidden, &fit_ceres.fit.hidden, error)) {
+    *error = "hidden: " + *error;
+    return false;
+  }
   // Chosen per category on validation. On the 240-image set 0.1 won one
   // category of 12 (boat, by 0.6 deg over 1); the grid is 1, 10 so that the
   // twice larger training set keeps the demo within its time budget.
@@ -231,10 +221,6 @@ int RunDemo(int argc, char** argv) {
   finetune.finetune.optimizer = "adam";
   finetune.finetune.learning_rate = 3e-5;
 
-  struct Step {
-    std::string title;
-    std::vector<std::string> args;
-  };
   std::vector<Step> steps = {
       {"render training images (real-like poses)",
        render(scale.train_per_class, SamplerKind::kReal, "train", "imagenet", 1)
@@ -281,6 +267,12 @@ int RunDemo(int argc, char** argv) {
     const std::vector<std::string> common = Common().ToArgs();
     step.args.insert(step.args.end(), common.begin(), common.end());
   }
+  *result = std::move(steps);
+  return true;
+}
+
+// Runs the steps; 0, or the status the demo exits with.
+int RunDemoSteps(const std::vector<Step>& steps, Clock::time_point start) {
   for (size_t k = 0; k < steps.size(); ++k) {
     const Clock::time_point step_start = Clock::now();
     std::cout << "\n[demo " << k + 1 << "/" << steps.size() + 1 << "] "
@@ -303,7 +295,16 @@ int RunDemo(int argc, char** argv) {
                 steps.size() + 1, Seconds(step_start), Seconds(start));
   }
 
-  std::cout << "\n[demo " << steps.size() + 1 << "/" << steps.size() + 1
+  return 0;
+}
+
+// The last step: the validation table, then the test table (the test set
+// used once), written to out/results_val and out/results.
+int EvaluateDemo(const std::string& out, const std::string& pose_list,
+                 size_t num_steps, Clock::time_point start) {
+  const std::string data = out + "/data";
+  std::string error;
+  std::cout << "\n[demo " << num_steps + 1 << "/" << num_steps + 1
             << "] evaluate on the test set" << std::endl;
   try {
     const features::FeatureCache train =
@@ -408,6 +409,31 @@ int RunDemo(int argc, char** argv) {
     return Fail(std::string("demo: ") + e.what());
   }
   return 0;
+}
+
+int RunDemo(int argc, char** argv) {
+  DemoCommandOptions demo;
+  if (const int status = ParseAndCheckCommandOptions("demo", argc, argv, &demo))
+    return status;
+  const Clock::time_point start = Clock::now();
+  const std::string out = demo.out.empty() ? "posereg_demo" : demo.out;
+  const std::string model = demo.model.empty() ? DefaultModel() : demo.model;
+  const std::vector<int> tiny_classes = {data::Pascal3dClassId("car"),
+                                         data::Pascal3dClassId("chair"),
+                                         data::Pascal3dClassId("bus")};
+  const Scale scale =
+      demo.tiny
+          ? Scale{tiny_classes, 300, 60, 40, 40, "256,64", 50, 150, 900, 2}
+          : Scale{{}, 480, 80, 80, 60, "256,64", 50, 150, 1440, 2};
+  std::string pose_list = demo.test_poses;
+  if (pose_list.empty() && !demo.tiny) pose_list = DefaultPoseList();
+  std::string error;
+  if (!util::MakeDirectories(out, &error)) return Fail("demo: " + error);
+  std::vector<Step> steps;
+  if (!DemoSteps(demo, scale, out, model, pose_list, &steps, &error))
+    return Fail("demo: " + error);
+  if (const int status = RunDemoSteps(steps, start)) return status;
+  return EvaluateDemo(out, pose_list, steps.size(), start);
 }
 
 }  // namespace
