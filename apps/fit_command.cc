@@ -94,6 +94,9 @@ void FitCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("schedule", &o.schedule,
              "adam/sgd: constant | inverse (lr/(1+epoch)) | step:<n>:<gamma>");
   flags->Add("momentum", &o.momentum, "sgd: momentum");
+  flags->Add("shuffle", &o.shuffle,
+             "adam/sgd: a new row order every epoch (false: cache order, for "
+             "parity checks)");
   flags->AddCustom(
       "weight_decay",
       {"string",

@@ -25,14 +25,19 @@ Reported:
               always writes (head + Adam state), PyTorch's has none.
   load        /proc/loadavg before and after every run (other jobs share the
               CPU).
-  parity      with --parity_cache=SMALL.h5 (N rows of one category, say 256)
+  parity      with --parity_cache=SMALL.h5 (N rows of one category, say 300)
               also a step-by-step check: our initial head (`fit
               --stage1_epochs=0 --stage2_epochs=0`, mean initialisation
-              included) is loaded into PyTorch and both train with one batch
-              per epoch (--batch_size=N), so the shuffle does not matter and
-              the two runs follow the same trajectory up to float rounding;
-              reported: the largest relative difference of the per-epoch
-              training cost and the final MedErr difference.
+              included) is loaded into PyTorch and both train on the rows in
+              cache order (fit --shuffle=false, the trainer's --no_shuffle)
+              in batches of --batch_size, the last one partial when N is not
+              a multiple, so the two runs follow the same trajectory up to
+              float rounding; reported: the largest relative difference of
+              the per-epoch training cost and the final MedErr difference.
+  selection   --selection=last (default): ours keeps its last iterate
+              (--select_best=false --patience=0), as PyTorch does; fit's
+              default would pick the best of its validations on the very
+              set both are scored on.
   PyTorch runs with TUNED_ENV by default (--torch_env=tuned), its fastest
   setting on this machine, so the ratio is not inflated by its stock
   allocator and spinning OpenMP threads; --torch_env=stock runs it as is.
@@ -91,11 +96,19 @@ def run_ours(args, seed, out_dir, log_every=1000):
            # Validation only at the start and end of each stage: it is
            # excluded from the logged time but not from the process's.
            f"--log_every={log_every}"]
+    if args.selection == "last":
+        # The PyTorch reference keeps its last iterate: so must ours (fit's
+        # default keeps the best validated one, selected on --val_cache,
+        # the very set both are scored on).
+        cmd += ["--select_best=false", "--patience=0"]
+    cmd += args.ours_args.split()
+    env = dict(os.environ)
+    env["OMP_NUM_THREADS"] = str(args.threads)
     load_before = load_average()
-    stdout, wall = run(cmd, os.path.join(out_dir, "fit.log"))
+    stdout, wall = run(cmd, os.path.join(out_dir, "fit.log"), env)
     load_after = load_average()
     classes = {}
-    for m in re.finditer(r"^\| (\S+) \| (\d+) \| (\d+) \| ([0-9.]+) \| ([0-9.]+) \| ([0-9.]+) \|$",
+    for m in re.finditer(r"^\| (\S+) \| (\d+) \| (\d+) \| ([0-9.]+) \| ([0-9.]+) \| ([0-9.]+) \|",
                          stdout, re.M):
         classes[m.group(1)] = {"class": m.group(1), "num_train": int(m.group(2)),
                                "num_val": int(m.group(3)), "mederr_deg": float(m.group(4)),
@@ -120,7 +133,8 @@ def torch_command(args, seed):
             f"--hidden={args.hidden}", f"--representation={args.representation}",
             f"--seed={seed}", f"--stage1_epochs={args.stage1_epochs}",
             f"--stage2_epochs={args.stage2_epochs}", f"--batch_size={args.batch_size}",
-            f"--learning_rate={args.learning_rate}", f"--threads={args.threads}"]
+            f"--learning_rate={args.learning_rate}", f"--threads={args.threads}"] + \
+        args.torch_args.split()
 
 
 def run_torch(args, seed, out_dir):
@@ -156,7 +170,13 @@ def run_parity(args, out_dir):
     # Validation on the same rows: fit requires the same classes in both, and
     # the check compares trajectories, not generalisation.
     parity_args.val_cache = args.parity_cache
-    parity_args.batch_size = n
+    # Mini-batches of --batch_size in cache order on both sides (no
+    # shuffle), the last one partial unless N is a multiple: every step,
+    # the stage switch and the per-stage schedule are compared, not only
+    # full-batch steps.
+    parity_args.selection = "last"
+    parity_args.ours_args = args.ours_args + " --shuffle=false"
+    parity_args.torch_args = args.torch_args + " --no_shuffle"
     ours = run_ours(parity_args, seed, os.path.join(out_dir, "ours"), log_every=1)
     cmd = torch_command(parity_args, seed) + [f"--init_heads={init}", "--log_epochs"]
     env = dict(os.environ)
@@ -174,7 +194,8 @@ def run_parity(args, out_dir):
                        "ours_val_mederr": float(a["val_mederr_deg"]),
                        "torch_val_mederr": b["val_mederr_deg"]})
     worst = max(abs(e["ours_cost"] - e["torch_cost"]) / abs(e["torch_cost"]) for e in epochs)
-    return {"cache": args.parity_cache, "n": n, "seed": seed, "epochs": epochs,
+    return {"cache": args.parity_cache, "n": n, "batch_size": args.batch_size, "seed": seed,
+            "epochs": epochs,
             "max_relative_cost_difference": worst,
             "ours_mederr_deg": ours["mean_mederr_deg"],
             "torch_mederr_deg": theirs["mean_mederr_deg"]}
@@ -202,11 +223,18 @@ def main():
     p.add_argument("--batch_size", type=int, default=64)
     p.add_argument("--learning_rate", type=float, default=1e-3)
     p.add_argument("--threads", type=int, default=os.cpu_count(),
-                   help="PyTorch threads (ours uses OpenMP's default, all cores)")
+                   help="threads of both: PyTorch's set_num_threads, our OMP_NUM_THREADS")
+    p.add_argument("--selection", default="last", choices=["last", "best"],
+                   help="last: ours keeps the last iterate as PyTorch does (--select_best=false "
+                        "--patience=0); best: fit's default selection on --val_cache (not a "
+                        "fair comparison)")
+    p.add_argument("--ours_args", default="", help="extra flags for posereg fit")
+    p.add_argument("--torch_args", default="", help="extra flags for torch_head_trainer.py")
     p.add_argument("--torch_env", default="tuned", choices=["tuned", "stock"],
                    help="tuned: PyTorch with TUNED_ENV (its best setting here); stock: as is")
     p.add_argument("--parity_cache", default="",
-                   help="also run the full-batch parity check on this (small, one-category) cache")
+                   help="also run the step-by-step parity check on this (small, one-category) "
+                        "cache")
     p.add_argument("--skip_seeds", action="store_true",
                    help="only the parity check")
     p.add_argument("--commit", default="",
@@ -219,7 +247,8 @@ def main():
                                            stdout=subprocess.PIPE, text=True).stdout.strip()
     parity = run_parity(args, os.path.join(args.out, "parity")) if args.parity_cache else None
     if parity:
-        print(f"parity ({parity['n']} samples, one batch per epoch, same initial head): "
+        print(f"parity ({parity['n']} samples, batches of {parity['batch_size']} in cache order, "
+              f"same initial head): "
               f"largest relative difference of the per-epoch training cost "
               f"{parity['max_relative_cost_difference']:.2e}; final MedErr ours "
               f"{parity['ours_mederr_deg']:.3f}, PyTorch {parity['torch_mederr_deg']:.3f} deg",
@@ -284,7 +313,8 @@ def main():
               f"process wall time {torch_w / ours_w:.2f}x."]
     if parity:
         lines += ["",
-                  f"Parity ({parity['n']} samples of {parity['cache']}, one batch per epoch, "
+                  f"Parity ({parity['n']} samples of {parity['cache']}, batches of "
+                  f"{parity['batch_size']} in cache order, "
                   f"our initial head loaded into PyTorch): largest relative difference of the "
                   f"per-epoch training cost {parity['max_relative_cost_difference']:.2e}, final "
                   f"MedErr ours {parity['ours_mederr_deg']:.3f} deg, PyTorch "

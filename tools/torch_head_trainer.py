@@ -282,7 +282,7 @@ def train_head(args, cls, X, R, Xv, Rv, log, class_name=""):
                 else args.learning_rate
             for g in opt.param_groups:
                 g["lr"] = lr
-            order = torch.randperm(n, generator=gen)
+            order = torch.randperm(n, generator=gen) if args.shuffle else torch.arange(n)
             total, seen = 0.0, 0
             for begin in range(0, n - 1, batch):
                 idx = order[begin:begin + batch]
@@ -342,6 +342,9 @@ def main():
     p.add_argument("--batch_size", type=int, default=64)
     p.add_argument("--learning_rate", type=float, default=1e-3)
     p.add_argument("--schedule", default="inverse", choices=["inverse", "constant"])
+    p.add_argument("--no_shuffle", dest="shuffle", action="store_false",
+                   help="rows in cache order every epoch (ours: fit --shuffle=false; parity "
+                        "checks)")
     p.add_argument("--init_output_scale", type=float, default=0.1)
     p.add_argument("--no_init_from_mean", dest="init_from_mean", action="store_false")
     p.add_argument("--no_mse_warm_start", dest="mse_warm_start", action="store_false")

@@ -373,8 +373,10 @@ void RunFirstOrder(FitContext& ctx) {
       // The shuffle depends only on (seed, epoch), not on the epochs before
       // (hence the reset to 0..n-1): a resumed run repeats it.
       std::iota(order.begin(), order.end(), 0);
-      std::mt19937_64 rng(o.seed * 1000003ULL + global_epoch);
-      std::shuffle(order.begin(), order.end(), rng);
+      if (o.shuffle) {
+        std::mt19937_64 rng(o.seed * 1000003ULL + global_epoch);
+        std::shuffle(order.begin(), order.end(), rng);
+      }
       const double lr = schedule.At(epoch);
       double epoch_loss = 0;
       int64_t seen = 0;
@@ -805,6 +807,7 @@ nlohmann::json FitOptions::ToJson() const {
       {"learning_rate", learning_rate},
       {"schedule", schedule},
       {"momentum", momentum},
+      {"shuffle", shuffle},
       {"weight_decay", weight_decay},
       {"weight_decay_candidates", weight_decay_candidates},
       {"select_best", select_best},

@@ -65,6 +65,11 @@ struct FitOptions {
   double learning_rate = 1e-3;
   std::string schedule = "inverse";  // lr / (1 + epoch), restarted per stage
   double momentum = 0.9;             // SGD
+  // A new order of the rows every epoch (from seed and epoch); false: the
+  // rows in cache order every epoch, so that another implementation given
+  // the same initial head follows the same trajectory batch by batch
+  // (tools/compare_with_torch.py's parity check).
+  bool shuffle = true;
 
   // Every solver: the L2 (Tikhonov) term lambda/2 |W|^2 on the head's weight
   // matrices (cost_functions::IsPenalised), added to the objective of both

@@ -10,6 +10,7 @@
 #include <filesystem>
 #include <set>
 #include <string>
+#include <vector>
 
 #include "src/features/synthetic_cache.h"
 #include "src/util/atomic_file.h"
@@ -382,6 +383,31 @@ TEST(RegularisationTest, WeightDecayShrinksTheWeightsOfEverySolver) {
     const double free = weight_norm(0.0), decayed = weight_norm(1.0);
     EXPECT_LT(decayed, 0.5 * free) << SolverName(solver);
   }
+}
+
+// --shuffle=false (the PyTorch parity check): the rows go in cache order,
+// so from the same initial head the fit no longer depends on the seed
+// (which otherwise draws every epoch's order); with the shuffle it does.
+TEST(ShuffleTest, CacheOrderMakesTheFitIndependentOfTheSeed) {
+  const features::FeatureCache train = Cache(100, 2);
+  FitOptions o = SmallHead(Solver::kAdam, RotationParam::kAxisAngle);
+  o.hidden = {32};
+  o.stage1_epochs = 2;
+  o.stage2_epochs = 2;
+  o.batch_size = 32;  // 100 rows: 3 full batches and one of 4
+  o.holdout_fraction = 0;
+  auto fit = [&](bool shuffle, uint64_t seed) {
+    FitOptions with = o;
+    with.shuffle = shuffle;
+    with.seed = seed;
+    auto head = MakeHead(with, 64, 3);  // the same initial head every time
+    FitHead(with, "car", GatherClass(train, 0), nullptr, head.get(), {});
+    const auto& p = head->flat_parameters();
+    return std::vector<float>(p.data(), p.data() + p.size());
+  };
+  EXPECT_EQ(fit(false, 1), fit(false, 2));
+  EXPECT_NE(fit(true, 1), fit(true, 2));
+  EXPECT_NE(fit(false, 1), fit(true, 1));
 }
 
 // A weight-decay grid keeps, per category, the candidate whose own fit has
