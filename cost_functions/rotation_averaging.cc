@@ -6,6 +6,7 @@
 #include <memory>
 #include <numeric>
 #include <sstream>
+#include <utility>
 
 #include "ceres/loss_function.h"
 #include "ceres/manifold.h"
@@ -122,6 +123,9 @@ bool RotationAveragingOptions::Check(std::string* error) const {
   } else if (max_iterations < 1) {
     message << "RotationAveragingOptions: max_iterations = " << max_iterations
             << " must be >= 1";
+  } else if (num_starts < 1) {
+    message << "RotationAveragingOptions: num_starts = " << num_starts
+            << " must be >= 1";
   } else if (!(rotation_tolerance > 0.0)) {
     message << "RotationAveragingOptions: rotation_tolerance = "
             << rotation_tolerance << " must be > 0";
@@ -151,8 +155,9 @@ double WeightedMedian(std::vector<double> values,
   return values[order.back()];
 }
 
-Mat3<double> RobustInitialRotation(const std::vector<Mat3<double>>& rotations,
-                                   const std::vector<double>& weights) {
+std::vector<Mat3<double>> RobustInitialCandidates(
+    const std::vector<Mat3<double>>& rotations,
+    const std::vector<double>& weights, int count) {
   const size_t n = rotations.size();
   std::vector<Vec4<double>> quaternions(n);
   Mat3<double> weighted_sum = Mat3<double>::Zero();
@@ -167,39 +172,41 @@ Mat3<double> RobustInitialRotation(const std::vector<Mat3<double>>& rotations,
     candidates.push_back(rotations[k * n / num_from_inputs]);
   }
 
-  Mat3<double> best = candidates.front();
-  double best_score = std::numeric_limits<double>::infinity();
+  std::vector<double> scores(candidates.size());
   std::vector<double> distances(n);
-  for (const Mat3<double>& candidate : candidates) {
-    const Vec4<double> q = so3::RotationToQuaternion(candidate);
+  for (size_t c = 0; c < candidates.size(); ++c) {
+    const Vec4<double> q = so3::RotationToQuaternion(candidates[c]);
     for (size_t i = 0; i < n; ++i) {
       distances[i] = QuaternionAngle(q, quaternions[i]);
     }
-    const double score = WeightedMedian(distances, weights);
-    if (score < best_score) {
-      best_score = score;
-      best = candidate;
-    }
+    scores[c] = WeightedMedian(distances, weights);
   }
+  std::vector<size_t> order(candidates.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&scores](size_t a, size_t b) {
+    return scores[a] < scores[b];
+  });
+  std::vector<Mat3<double>> best;
+  const size_t keep =
+      std::min(order.size(), static_cast<size_t>(std::max(count, 1)));
+  for (size_t k = 0; k < keep; ++k) best.push_back(candidates[order[k]]);
   return best;
 }
 
-RotationAveragingResult AverageRotations(
-    const std::vector<Mat3<double>>& rotations,
-    const std::vector<double>& weights,
-    const RotationAveragingOptions& options) {
-  RotationAveragingResult result;
-  std::vector<double> effective_weights;
-  if (!options.Check(&result.message) ||
-      !CheckInputs(rotations, weights, options.rotation_tolerance,
-                   &effective_weights, &result.message)) {
-    return result;
-  }
+Mat3<double> RobustInitialRotation(const std::vector<Mat3<double>>& rotations,
+                                   const std::vector<double>& weights) {
+  return RobustInitialCandidates(rotations, weights, 1).front();
+}
 
-  result.initial_rotation =
-      options.initial_rotation.has_value()
-          ? *options.initial_rotation
-          : RobustInitialRotation(rotations, effective_weights);
+namespace {
+
+// One robust refinement from `start` (inputs already checked).
+RotationAveragingResult RefineFrom(const std::vector<Mat3<double>>& rotations,
+                                   const std::vector<double>& weights,
+                                   const RotationAveragingOptions& options,
+                                   const Mat3<double>& start) {
+  RotationAveragingResult result;
+  result.initial_rotation = start;
 
   // The base loss is shared by every residual through ScaledLoss (which does
   // not own it), so it must outlive the problem: declared first.
@@ -211,17 +218,17 @@ RotationAveragingResult AverageRotations(
       options.parameterization == RotationParam::kQuaternion;
   double parameters[4];
   if (quaternion) {
-    const Vec4<double> q = so3::RotationToQuaternion(result.initial_rotation);
+    const Vec4<double> q = so3::RotationToQuaternion(start);
     std::copy(q.data(), q.data() + 4, parameters);
     problem.AddParameterBlock(parameters, 4, new ceres::QuaternionManifold);
   } else {
-    const Vec3<double> w = so3::Log(result.initial_rotation);
+    const Vec3<double> w = so3::Log(start);
     std::copy(w.data(), w.data() + 3, parameters);
     problem.AddParameterBlock(parameters, 3, new AxisAngleManifold);
   }
 
   for (size_t i = 0; i < rotations.size(); ++i) {
-    const double weight = effective_weights[i];
+    const double weight = weights[i];
     if (weight == 0.0) continue;
     ceres::CostFunction* cost =
         quaternion ? LogQuaternionResidual::Create(rotations[i])
@@ -256,6 +263,65 @@ RotationAveragingResult AverageRotations(
           ? so3::QuaternionToRotation(Vec4<double>(
                 parameters[0], parameters[1], parameters[2], parameters[3]))
           : so3::Exp(Vec3<double>(parameters[0], parameters[1], parameters[2]));
+  return result;
+}
+
+
+}  // namespace
+
+RotationAveragingResult AverageRotations(
+    const std::vector<Mat3<double>>& rotations,
+    const std::vector<double>& weights,
+    const RotationAveragingOptions& options) {
+  RotationAveragingResult result;
+  std::vector<double> effective_weights;
+  if (!options.Check(&result.message) ||
+      !CheckInputs(rotations, weights, options.rotation_tolerance,
+                   &effective_weights, &result.message)) {
+    return result;
+  }
+  const std::vector<Mat3<double>> starts =
+      options.initial_rotation.has_value()
+          ? std::vector<Mat3<double>>{*options.initial_rotation}
+          : RobustInitialCandidates(rotations, effective_weights,
+                                    options.num_starts);
+  result = RefineFrom(rotations, effective_weights, options, starts.front());
+  if (starts.size() == 1) return result;
+  // Several starts: each is screened by a short refinement on a strided
+  // subsample (a full one per start would cost num_starts x as much: 2.5 s
+  // per start on 3000 inputs), the screened winner's end point is refined on
+  // all inputs, and the lower of that and the first start's result is kept.
+  const size_t n = rotations.size();
+  const size_t stride = std::max<size_t>(1, n / kScreeningInputs);
+  std::vector<Mat3<double>> sample;
+  std::vector<double> sample_weights;
+  for (size_t i = 0; i < n; i += stride) {
+    sample.push_back(rotations[i]);
+    sample_weights.push_back(effective_weights[i]);
+  }
+  RotationAveragingOptions screening = options;
+  screening.max_iterations =
+      std::min(options.max_iterations, kScreeningIterations);
+  double best_screened = std::numeric_limits<double>::infinity();
+  size_t winner = 0;
+  Mat3<double> winner_end = starts.front();
+  for (size_t k = 0; k < starts.size(); ++k) {
+    const RotationAveragingResult screened =
+        RefineFrom(sample, sample_weights, screening, starts[k]);
+    if (screened.success && screened.final_cost < best_screened) {
+      best_screened = screened.final_cost;
+      winner = k;
+      winner_end = screened.rotation;
+    }
+  }
+  if (winner == 0) return result;
+  RotationAveragingResult attempt =
+      RefineFrom(rotations, effective_weights, options, winner_end);
+  attempt.initial_rotation = starts[winner];
+  if (attempt.success &&
+      (!result.success || attempt.final_cost < result.final_cost)) {
+    result = std::move(attempt);
+  }
   return result;
 }
 

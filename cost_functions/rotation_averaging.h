@@ -14,7 +14,14 @@
 // geodesic distance to the inputs among the chordal mean (the projection of
 // sum_i w_i R_i to SO(3)) and up to kMaxInitCandidates of the inputs. The
 // median ignores up to half of the weight, so a start near the inliers'
-// centre survives 30% (and more) uniformly random outliers.
+// centre survives 30% (and more) uniformly random outliers. When the inputs
+// are spread widely (median distance near 90 degrees, as a category's
+// viewpoints can be) the robust cost is nearly flat and the median no longer
+// tells the candidates apart: one refinement can stop at a stationary point
+// far from the minimum (issue 15: a category's mean started at the chordal
+// mean, 177 deg, and stayed there, 3.0 above the cost of a minimum 87 deg
+// away). With num_starts > 1 the cost is refined from that many candidates
+// (screened on a subsample) and the lower final cost kept.
 //
 // Uses: category mean rotation (pose head bias initialisation), fusion of
 // test-time flip predictions.
@@ -43,6 +50,13 @@ struct RotationAveragingOptions {
   // Scale s of the robust loss, radians (ceres::HuberLoss(s) etc.).
   double loss_scale = 0.1;
   int max_iterations = 100;
+  // Starts tried: the best num_starts candidates by weighted median distance
+  // (at most 1 + kMaxInitCandidates). Each is screened on a subsample (see
+  // kScreeningInputs); the screened winner is refined on all inputs and
+  // kept when its cost is below that of the first (best-median) start's
+  // refinement, so more starts never end at a higher cost. Ignored with an
+  // initial_rotation.
+  int num_starts = 1;
   // Start from this rotation instead of the robust initialisation.
   std::optional<so3::Mat3<double>> initial_rotation;
   // Input matrices must satisfy so3::IsRotation(R, rotation_tolerance).
@@ -66,6 +80,10 @@ struct RotationAveragingResult {
 
 // Maximum number of inputs tried as starting points (evenly strided).
 constexpr int kMaxInitCandidates = 64;
+// With RotationAveragingOptions::num_starts > 1, each start is screened by
+// at most kScreeningIterations on about kScreeningInputs strided inputs.
+constexpr int kScreeningInputs = 128;
+constexpr int kScreeningIterations = 20;
 
 // weights: one per rotation, >= 0 with a positive sum; empty means all 1.
 RotationAveragingResult AverageRotations(
@@ -78,6 +96,12 @@ RotationAveragingResult AverageRotations(
 so3::Mat3<double> RobustInitialRotation(
     const std::vector<so3::Mat3<double>>& rotations,
     const std::vector<double>& weights);
+// The candidates of RobustInitialRotation (the chordal mean, then up to
+// kMaxInitCandidates strided inputs), best weighted median first (stable
+// among ties), at most `count` of them.
+std::vector<so3::Mat3<double>> RobustInitialCandidates(
+    const std::vector<so3::Mat3<double>>& rotations,
+    const std::vector<double>& weights, int count);
 
 // Weighted median of values (weights >= 0, positive sum): the smallest v
 // such that the weight of {values <= v} is at least half the total.

@@ -79,6 +79,8 @@ def main():
     p.add_argument("--ours_args", default="")
     p.add_argument("--torch_args", default="")
     p.add_argument("--skip_parity", action="store_true")
+    p.add_argument("--torch_from", default="",
+                   help="an earlier suite's DIR: reuse its PyTorch runs (only ours rerun)")
     args = p.parse_args()
     caches_dir = os.path.join(args.out, "caches")
     os.makedirs(caches_dir, exist_ok=True)
@@ -95,9 +97,16 @@ def main():
         out = os.path.join(args.out, name)
         hidden = args.hidden or spec["hidden"]
         print(f"== {name}: {describe(spec)}, head {hidden}", flush=True)
+        reuse = ([f"--torch_from={os.path.join(args.torch_from, name, 'torch_comparison.json')}"]
+                 if args.torch_from else [])
+        if args.torch_from:
+            # The earlier suite's caches (the same files, so the check of the
+            # paths in compare_with_torch.py holds).
+            train = os.path.join(args.torch_from, "caches", f"{name}_train.h5")
+            val = os.path.join(args.torch_from, "caches", f"{name}_val.h5")
         subprocess.run([sys.executable, compare, f"--cache={train}", f"--val_cache={val}",
-                        f"--hidden={hidden}", f"--seeds={args.seeds}", f"--out={out}"] + common,
-                       check=True)
+                        f"--hidden={hidden}", f"--seeds={args.seeds}", f"--out={out}"] + common +
+                       reuse, check=True)
         with open(os.path.join(out, "torch_comparison.json")) as f:
             results[name] = json.load(f)
         results[name]["description"] = describe(spec)

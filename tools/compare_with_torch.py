@@ -230,6 +230,9 @@ def main():
                         "fair comparison)")
     p.add_argument("--ours_args", default="", help="extra flags for posereg fit")
     p.add_argument("--torch_args", default="", help="extra flags for torch_head_trainer.py")
+    p.add_argument("--torch_from", default="",
+                   help="take PyTorch's runs from this earlier torch_comparison.json (same "
+                        "caches, recipe and seeds) instead of running them again")
     p.add_argument("--torch_env", default="tuned", choices=["tuned", "stock"],
                    help="tuned: PyTorch with TUNED_ENV (its best setting here); stock: as is")
     p.add_argument("--parity_cache", default="",
@@ -257,12 +260,30 @@ def main():
         with open(os.path.join(args.out, "parity.json"), "w") as f:
             json.dump(parity, f, indent=1)
         return
+    previous = None
+    if args.torch_from:
+        # PyTorch's runs of an earlier comparison at the same recipe (its
+        # seeds are deterministic: torch threads and streams fixed), when only
+        # our side changed.
+        with open(args.torch_from) as f:
+            before = json.load(f)
+        for key in ("cache", "val_cache", "hidden", "stage1_epochs", "stage2_epochs",
+                    "batch_size", "learning_rate"):
+            if before.get(key) != getattr(args, key):
+                sys.exit(f"--torch_from={args.torch_from}: {key} is {before.get(key)!r}, "
+                         f"not {getattr(args, key)!r}")
+        if before.get("torch_args", "") != args.torch_args:
+            sys.exit(f"--torch_from={args.torch_from}: other --torch_args")
+        previous = {r["seed"]: r["torch"] for r in before["runs"]}
+        missing = [s for s in seeds if s not in previous]
+        if missing:
+            sys.exit(f"--torch_from={args.torch_from}: no PyTorch run for seeds {missing}")
     runs = []
     for seed in seeds:
         ours = run_ours(args, seed, os.path.join(args.out, f"ours_seed{seed}"))
         print(f"seed {seed}: ours  MedErr {ours['mean_mederr_deg']:.3f} deg, "
               f"train {ours['train_seconds']:.1f} s (load {ours['load_before']})", flush=True)
-        torch_run = run_torch(args, seed, args.out)
+        torch_run = previous[seed] if previous else run_torch(args, seed, args.out)
         print(f"seed {seed}: torch MedErr {torch_run['mean_mederr_deg']:.3f} deg, "
               f"train {torch_run['train_seconds']:.1f} s (load {torch_run['load_before']})",
               flush=True)
@@ -279,6 +300,9 @@ def main():
         "hidden": args.hidden, "seeds": seeds, "stage1_epochs": args.stage1_epochs,
         "stage2_epochs": args.stage2_epochs, "batch_size": args.batch_size,
         "learning_rate": args.learning_rate, "torch_env": args.torch_env,
+        "selection": args.selection, "ours_args": args.ours_args,
+        "torch_args": args.torch_args, "threads": args.threads,
+        "torch_from": args.torch_from,
         "ours_mederr_mean": ours_m, "ours_mederr_std": ours_s,
         "torch_mederr_mean": torch_m, "torch_mederr_std": torch_s,
         "mederr_difference": ours_m - torch_m,

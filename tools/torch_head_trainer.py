@@ -16,16 +16,21 @@ What is matched (src/train/head_fitter.cc, network/architecture.cc):
   init      fc_out.weight *= 0.1 and fc_out.bias at the category's robust
             (Cauchy, scale 0.3 rad) mean rotation: atanh(clip(Log(R)/pi,
             +-0.95)) for axis-angle, the quaternion for quaternions. The
-            mean starts at the candidate (chordal mean, up to 64 strided
-            inputs) of least median geodesic distance, as
-            cost_functions/rotation_averaging.cc.
+            mean is refined (scipy BFGS) from the candidate (chordal mean,
+            up to 64 strided inputs) of least median geodesic distance;
+            ours (cost_functions/rotation_averaging.cc, Ceres LM) refines
+            from every candidate and keeps the lowest cost: on a category
+            spread over most of SO(3) the two can still end at different
+            stationary points (--init_heads removes the difference).
   stages    MSE in representation space (stage 1), then the geodesic loss
             |Log(R_gt^T R(y))| (stage 2); per-sample losses averaged over
             the mini-batch.
   optimiser one torch.optim.Adam (betas 0.9/0.999, eps 1e-8) for both
             stages, lr = lr0 / (1 + epoch) restarted per stage; a shuffle
-            per epoch; batches of --batch_size, the last one used when it
-            has >= 2 rows (BatchNorm in batch mode).
+            per epoch (--no_shuffle: cache order, as fit --shuffle=false);
+            batches of --batch_size, the last one used when it has >= 2
+            rows (BatchNorm in batch mode); --weight_decay: coupled L2 on
+            the weight matrices only, as fit's.
   precise BN  after training, every BatchNorm's running statistics are set
             to the population mean and unbiased variance of its input over
             the training features, layer by layer in inference mode.
@@ -265,8 +270,14 @@ def train_head(args, cls, X, R, Xv, Rv, log, class_name=""):
         initialize_from_mean(head, R, args.init_output_scale)
     tvec = torch.tensor(rotvec_targets(R), dtype=torch.float32)
     tquat = torch.tensor(to_wxyz(Rotation.from_matrix(R)), dtype=torch.float32)
-    opt = torch.optim.Adam(head.parameters(), lr=args.learning_rate,
-                           betas=(0.9, 0.999), eps=1e-8)
+    # Coupled L2 weight decay (grad += wd w, as fit --weight_decay) on the
+    # weight matrices only (cost_functions::IsPenalised: rank >= 2), not on
+    # biases or BatchNorm's scale and shift.
+    penalised = [q for q in head.parameters() if q.dim() >= 2]
+    others = [q for q in head.parameters() if q.dim() < 2]
+    opt = torch.optim.Adam([{"params": penalised, "weight_decay": args.weight_decay},
+                            {"params": others, "weight_decay": 0.0}],
+                           lr=args.learning_rate, betas=(0.9, 0.999), eps=1e-8)
     n = X.shape[0]
     batch = min(args.batch_size, n)
     stages = [(True, args.stage1_epochs), (False, args.stage2_epochs)]
@@ -342,6 +353,8 @@ def main():
     p.add_argument("--batch_size", type=int, default=64)
     p.add_argument("--learning_rate", type=float, default=1e-3)
     p.add_argument("--schedule", default="inverse", choices=["inverse", "constant"])
+    p.add_argument("--weight_decay", type=float, default=0.0,
+                   help="L2 on the weight matrices (fit --weight_decay)")
     p.add_argument("--no_shuffle", dest="shuffle", action="store_false",
                    help="rows in cache order every epoch (ours: fit --shuffle=false; parity "
                         "checks)")

@@ -214,6 +214,30 @@ TEST(RotationAveragingTest, RobustLossesSurviveThirtyPercentOutliers) {
   }
 }
 
+// Widely spread inputs (uniformly random rotations, Cauchy at 0.3 rad: the
+// cost is nearly flat and has many stationary points, like a category whose
+// viewpoints cover most of SO(3)): refining from every candidate never ends
+// higher than from the best-median one alone (that start is among them), and
+// on some inputs ends clearly lower.
+TEST(RotationAveragingTest, MoreStartsNeverEndHigherAndSometimesLower) {
+  int lower = 0;
+  for (unsigned seed : {1u, 2u, 3u, 4u, 5u, 6u, 7u, 8u}) {
+    std::mt19937 rng(seed);
+    std::vector<Mat3d> rotations;
+    for (int i = 0; i < 300; ++i) rotations.push_back(RandomRotation(&rng));
+    RotationAveragingOptions options =
+        Options(RotationParam::kQuaternion, RobustLoss::kCauchy, 0.3);
+    const RotationAveragingResult one = AverageRotations(rotations, {}, options);
+    options.num_starts = 1 + kMaxInitCandidates;
+    const RotationAveragingResult many =
+        AverageRotations(rotations, {}, options);
+    ASSERT_TRUE(one.success && many.success) << one.message << many.message;
+    EXPECT_LE(many.final_cost, one.final_cost) << "seed " << seed;
+    if (many.final_cost < one.final_cost - 1e-3 * one.final_cost) ++lower;
+  }
+  EXPECT_GE(lower, 1);
+}
+
 TEST(RotationAveragingTest, BadInputsGiveAClearError) {
   const Mat3d R = Mat3d::Identity();
   RotationAveragingOptions options;
@@ -248,6 +272,11 @@ TEST(RotationAveragingTest, BadInputsGiveAClearError) {
   std::string error;
   EXPECT_FALSE(options.Check(&error));
   EXPECT_NE(error.find("max_iterations = 0"), std::string::npos);
+
+  options.max_iterations = 100;
+  options.num_starts = 0;
+  EXPECT_FALSE(options.Check(&error));
+  EXPECT_NE(error.find("num_starts = 0"), std::string::npos);
 }
 
 TEST(WeightedMedianTest, SmallCases) {
