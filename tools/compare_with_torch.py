@@ -159,7 +159,11 @@ def run_parity(args, out_dir):
     seed = int(args.seeds.split(",")[0])
     common = [f"--hidden={args.hidden}", f"--representation={args.representation}",
               f"--seed={seed}"]
+    # With the validation cache (or fit holds out 10% of the rows, and the
+    # mean-rotation bias of the head PyTorch starts from would be another
+    # one than ours starts from in the run below).
     run([args.posereg, "fit", "--solver=adam", f"--cache={args.parity_cache}",
+         f"--val_cache={args.parity_cache}", "--holdout_fraction=0",
          "--stage1_epochs=0", "--stage2_epochs=0", f"--out={init}"] + common,
         os.path.join(out_dir, "init.log"))
     import h5py  # only needed here
