@@ -53,8 +53,8 @@ void InitializeFromMeanRotation(const FitOptions& options,
   averaging.loss = cost_functions::RobustLoss::kCauchy;
   averaging.loss_scale = 0.3;
   // A category's rotations can be spread so widely that one refinement
-  // stops far from the minimum (rotation_averaging.h); every candidate
-  // start is refined and the lowest cost kept.
+  // stops far from the minimum (rotation_averaging.h): every candidate
+  // start is screened, and the lower-cost refinement kept.
   averaging.num_starts = 1 + cost_functions::kMaxInitCandidates;
   const auto mean =
       cost_functions::AverageRotations(train.rotations, {}, averaging);
