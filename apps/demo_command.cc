@@ -42,6 +42,7 @@
 #include "src/data/pascal3d_types.h"
 #include "src/eval/results_writer.h"
 #include "src/eval/tables.h"
+#include "src/render/photo_library.h"
 #include "src/features/feature_cache.h"
 #include "src/train/cache_predictions.h"
 #include "src/train/flip_tta.h"
@@ -150,6 +151,11 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
     o.render.split = split;
     o.render.source = source;
     o.render.seed = seed;
+    // Photographs behind the objects (Render for CNN's recipe for renders
+    // that transfer to photos; the network was pretrained on them too):
+    // the Debian photo packages scripts/install_deps.sh installs, else the
+    // procedural clutter (docs/render.md).
+    o.render.backgrounds_dir = render::kAutoBackgrounds;
     return o;
   };
   RenderCommandOptions render_test = render(

@@ -30,6 +30,8 @@
 #   WEIGHT_DECAY [1,10]   ceres: per-category candidates, chosen on validation
 #   TEST_POSES [../shared/data/pascal3d/voc12val_easy_poses.csv if present]
 #   TEST_IMAGES [60]      per class when there is no pose list
+#   BACKGROUNDS [auto]    render --backgrounds: the photo packages'
+#                         (procedural clutter when they are absent)
 #   FINETUNE_EPOCHS [2]
 # Every step is skipped when its output exists: rerun to resume. The rows go
 # to OUT_DIR/runs.csv and the table to OUT_DIR/ablation.md
@@ -49,6 +51,7 @@ WEIGHT_DECAY="${WEIGHT_DECAY:-1,10}"
 TEST_IMAGES="${TEST_IMAGES:-60}"
 FINETUNE_IMAGES="${FINETUNE_IMAGES:-$((3 * REAL_IMAGES))}"
 FINETUNE_EPOCHS="${FINETUNE_EPOCHS:-2}"
+BACKGROUNDS="${BACKGROUNDS:-auto}"
 DEFAULT_POSES="$ROOT/../shared/data/pascal3d/voc12val_easy_poses.csv"
 TEST_POSES="${TEST_POSES-$([ -f "$DEFAULT_POSES" ] && echo "$DEFAULT_POSES")}"
 
@@ -66,7 +69,8 @@ render() {  # name args...
   local name="$1"; shift
   [ -f "$OUT/.rendered_$name" ] && return
   log "render $name"
-  "$POSEREG" render --out="$DATA" --classes="$CLASSES" --size=128 --quiet "$@"
+  "$POSEREG" render --out="$DATA" --classes="$CLASSES" --size=128 \
+    --backgrounds="$BACKGROUNDS" --quiet "$@"
   touch "$OUT/.rendered_$name"
 }
 render real --images_per_class="$REAL_IMAGES" --sampler=real --split=train \
@@ -176,6 +180,6 @@ done
 
 COMMIT="$(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo unknown)"
 /usr/bin/python3 "$ROOT/tools/ablation_table.py" --runs="$RUNS" --commit="$COMMIT" \
-  --settings="classes $CLASSES; $REAL_IMAGES real-like + $RENDERED_IMAGES uniform training, $VAL_IMAGES validation and $FINETUNE_IMAGES fine-tuning images per class; flips; head $HIDDEN; ceres weight decay from $WEIGHT_DECAY on validation; test poses ${TEST_POSES:-real-like sampled}; model $(basename "$MODEL"); seeds $SEEDS" \
+  --settings="classes $CLASSES; $REAL_IMAGES real-like + $RENDERED_IMAGES uniform training, $VAL_IMAGES validation and $FINETUNE_IMAGES fine-tuning images per class; flips; head $HIDDEN; ceres weight decay from $WEIGHT_DECAY on validation; test poses ${TEST_POSES:-real-like sampled}; backgrounds $BACKGROUNDS; model $(basename "$MODEL"); seeds $SEEDS" \
   --out="$OUT/ablation.md"
 log "done: $OUT/ablation.md"

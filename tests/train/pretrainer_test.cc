@@ -327,7 +327,10 @@ TEST(ShippedModelTest, LoadsAndClassifiesHeldOutRenders) {
   ASSERT_EQ(fc6.shape(), (network::Shape{2, 1024}));
   for (int64_t i = 0; i < fc6.size(); ++i) ASSERT_TRUE(std::isfinite(fc6[i]));
 
-  PretrainOptions shipped;  // the defaults are the shipped run's data settings
+  // The shipped run's data settings: the defaults, over the photo packages'
+  // backgrounds (procedural clutter where they are not installed).
+  PretrainOptions shipped;
+  shipped.backgrounds_dir = "auto";
   shipped.architecture = "unused";
   shipped.out = "unused";
   auto classifier = network::LoadModel(path, &error);
