@@ -212,7 +212,9 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
   // 14.50 deg validation MedErr) every variant rose to 14.8-15.2 (Adam 3e-5,
   // features 1x, 0.1x, heads frozen, box jitter; docs/fitting.md). With
   // 1440 more renders per category it fell to 14.28 after 2 epochs (3rd:
-  // 14.35).
+  // 14.35). Over photo backgrounds (session 9; Ceres heads at 14.12) the
+  // validation MedErr went 15.02, 14.16, 14.02, 14.13 over 4 epochs (the
+  // validation loss fell every epoch): 3 epochs, the best one kept.
   finetune.finetune.split = "imagenet_train+synthetic_train+finetune_train";
   finetune.finetune.model = model;
   finetune.finetune.heads = out + "/heads.h5";
@@ -430,7 +432,7 @@ int RunDemo(int argc, char** argv) {
   const Scale scale =
       demo.tiny
           ? Scale{tiny_classes, 300, 60, 40, 40, "256,64", 50, 150, 900, 2}
-          : Scale{{}, 480, 80, 80, 60, "256,64", 50, 150, 1440, 2};
+          : Scale{{}, 480, 80, 80, 60, "256,64", 50, 150, 1440, 3};
   std::string pose_list = demo.test_poses;
   if (pose_list.empty() && !demo.tiny) pose_list = DefaultPoseList();
   std::string error;

@@ -32,7 +32,7 @@
 #   TEST_IMAGES [60]      per class when there is no pose list
 #   BACKGROUNDS [auto]    render --backgrounds: the photo packages'
 #                         (procedural clutter when they are absent)
-#   FINETUNE_EPOCHS [2]
+#   FINETUNE_EPOCHS [3]
 # Every step is skipped when its output exists: rerun to resume. The rows go
 # to OUT_DIR/runs.csv and the table to OUT_DIR/ablation.md
 # (tools/ablation_table.py).
@@ -50,7 +50,7 @@ VAL_IMAGES="${VAL_IMAGES:-80}"
 WEIGHT_DECAY="${WEIGHT_DECAY:-1,10}"
 TEST_IMAGES="${TEST_IMAGES:-60}"
 FINETUNE_IMAGES="${FINETUNE_IMAGES:-$((3 * REAL_IMAGES))}"
-FINETUNE_EPOCHS="${FINETUNE_EPOCHS:-2}"
+FINETUNE_EPOCHS="${FINETUNE_EPOCHS:-3}"
 BACKGROUNDS="${BACKGROUNDS:-auto}"
 DEFAULT_POSES="$ROOT/../shared/data/pascal3d/voc12val_easy_poses.csv"
 TEST_POSES="${TEST_POSES-$([ -f "$DEFAULT_POSES" ] && echo "$DEFAULT_POSES")}"
