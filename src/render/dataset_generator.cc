@@ -16,6 +16,7 @@
 #include "src/render/dataset_readback.h"
 #include "src/render/procedural_cad.h"
 #include "src/util/atomic_file.h"
+#include "src/util/options_fingerprint.h"
 #include "src/util/progress.h"
 
 namespace posereg::render {
@@ -54,16 +55,55 @@ bool EncodeAndWrite(const std::string& path, const std::string& ext,
       path, std::string(bytes.begin(), bytes.end()), error);
 }
 
+// What an image of the set <source>_<split> is, given its class and index
+// (each image depends only on those and these): every setting but the
+// counts (images_per_class, classes), which a later run may raise to extend
+// the set, and where and how the work runs.
+nlohmann::json SetSettings(const RenderDatasetOptions& o) {
+  const SynthOptions& s = o.synth;
+  return {{"sampler", SamplerKindName(o.sampler)},
+          {"pose_list", o.pose_list},
+          {"seed", o.seed},
+          {"backgrounds", o.backgrounds_dir},
+          {"image_format", o.image_format},
+          {"jpeg_quality", o.jpeg_quality},
+          {"write_masks", o.write_masks},
+          {"width", s.width},
+          {"height", s.height},
+          {"supersample", s.supersample},
+          {"viewport", s.viewport},
+          {"fill_min", s.fill_min},
+          {"fill_max", s.fill_max},
+          {"centre_jitter", s.centre_jitter},
+          {"truncation_probability", s.truncation_probability},
+          {"occlusion_probability", s.occlusion_probability},
+          {"occlusion_flag_fraction", s.occlusion_flag_fraction},
+          {"noise_sigma", s.noise_sigma}};
+}
+
 // Checks or writes render_info.json so that images added later refer to
-// the same CAD models.
+// the same CAD models, and so that a run resuming a set (skipping the
+// images it finds) renders the missing ones as the present ones were
+// rendered: the settings of each set are kept under "sets" (directories
+// from before they were kept get their entry now, unchecked).
 bool CheckRenderInfo(const RenderDatasetOptions& o, std::string* error) {
   const std::string path = o.out_dir + "/render_info.json";
   nlohmann::json info = {{"generator", "posereg render"},
                          {"cad_seed", o.cad_seed},
-                         {"cad_per_class", o.cad_per_class}};
+                         {"cad_per_class", o.cad_per_class},
+                         {"sets", nlohmann::json::object()}};
+  const std::string set = o.source + "_" + o.split;
+  const nlohmann::json settings = SetSettings(o);
   std::string existing;
-  if (!o.overwrite && util::ReadFile(path, &existing)) {
-    nlohmann::json old = nlohmann::json::parse(existing, nullptr, false);
+  const bool exists = util::ReadFile(path, &existing);
+  nlohmann::json old =
+      exists ? nlohmann::json::parse(existing, nullptr, false) : nullptr;
+  // overwrite re-renders this set: the other sets' entries stay.
+  if (o.overwrite && old.is_object() && old.contains("sets") &&
+      old["sets"].is_object()) {
+    info["sets"] = old["sets"];
+  }
+  if (!o.overwrite && exists) {
     if (old.is_discarded() || !old.contains("cad_seed") ||
         !old.contains("cad_per_class")) {
       *error = path + ": not a posereg render_info.json (use overwrite)";
@@ -79,8 +119,22 @@ bool CheckRenderInfo(const RenderDatasetOptions& o, std::string* error) {
                "overwrite)";
       return false;
     }
-    return true;
+    if (old.contains("sets") && old["sets"].is_object())
+      info["sets"] = old["sets"];
+    if (info["sets"].contains(set)) {
+      const std::string difference =
+          util::FirstDifference(info["sets"][set], settings);
+      if (!difference.empty()) {
+        *error = path + ": set " + set + " was rendered with other settings (" +
+                 difference +
+                 "); its present images would be kept: use the same "
+                 "settings, another --out or --split, or overwrite";
+        return false;
+      }
+      return true;
+    }
   }
+  info["sets"][set] = settings;
   return util::WriteFileAtomically(path, info.dump(2) + "\n", error);
 }
 

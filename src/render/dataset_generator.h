@@ -12,7 +12,10 @@
 //                                  the file's existing ids
 //   CAD/<cls>.mat, CAD/<cls>/NN.off
 //   render_info.json               cad_seed, cad_per_class (checked when
-//                                  more images are added to the directory)
+//                                  more images are added to the directory),
+//                                  and per set <source>_<split> the settings
+//                                  its images were rendered with (checked
+//                                  when the set is resumed or extended)
 // Image ids carry the split name, so train and val renders can share a
 // directory. Each image depends only on (seed, split, class, index): the
 // output bytes are the same for any thread count. Existing annotations are

@@ -82,6 +82,64 @@ TEST(RenderDeterminism, SameBytesForAnyThreadCount) {
   EXPECT_EQ(differing, 12);
 }
 
+// A set (<source>_<split>) is resumed, and extended, only with the settings
+// its present images were rendered with (render_info.json keeps them):
+// otherwise a rerun would keep the old images beside new ones.
+TEST(RenderResume, ASetIsResumedOnlyWithItsOwnSettings) {
+  const test_util::ScopedTempDir temp_dir("posereg_resume_settings");
+  const std::string out = temp_dir.path() + "/ds";
+  RenderDatasetOptions train = Small(out, 2, 5);
+  train.images_per_class = 2;
+  RenderDatasetStats stats;
+  std::string error;
+  ASSERT_TRUE(RenderDataset(train, &stats, &error)) << error;
+  EXPECT_EQ(stats.rendered, 8);
+  // More images with the same settings extend the set (counts are not
+  // settings: image i depends on its index, not on how many there are).
+  train.images_per_class = 3;
+  ASSERT_TRUE(RenderDataset(train, &stats, &error)) << error;
+  EXPECT_EQ(stats.skipped, 8);
+  EXPECT_EQ(stats.rendered, 4);
+  // Another set in the same directory has settings of its own.
+  RenderDatasetOptions val = train;
+  val.split = "val";
+  val.seed = 9;
+  ASSERT_TRUE(RenderDataset(val, &stats, &error)) << error;
+
+  RenderDatasetOptions other = train;
+  other.seed = 6;
+  EXPECT_FALSE(RenderDataset(other, &stats, &error));
+  EXPECT_NE(error.find("set imagenet_train was rendered with other settings "
+                       "(seed = 5 there, 6 now)"),
+            std::string::npos)
+      << error;
+  other = train;
+  other.synth.noise_sigma = 0.05;
+  EXPECT_FALSE(RenderDataset(other, &stats, &error));
+  EXPECT_NE(error.find("noise_sigma"), std::string::npos) << error;
+  other = train;
+  other.backgrounds_dir = "auto";
+  EXPECT_FALSE(RenderDataset(other, &stats, &error));
+  EXPECT_NE(error.find("backgrounds"), std::string::npos) << error;
+
+  // overwrite re-renders the set with the new settings, which are then its
+  // own; the val set's entry is kept.
+  other = train;
+  other.seed = 6;
+  other.overwrite = true;
+  ASSERT_TRUE(RenderDataset(other, &stats, &error)) << error;
+  EXPECT_EQ(stats.rendered, 12);
+  other.overwrite = false;
+  ASSERT_TRUE(RenderDataset(other, &stats, &error)) << error;
+  EXPECT_EQ(stats.skipped, 12);
+  EXPECT_FALSE(RenderDataset(train, &stats, &error));
+  val.images_per_class = 4;
+  ASSERT_TRUE(RenderDataset(val, &stats, &error)) << error;
+  EXPECT_EQ(stats.skipped, 12);
+  val.seed = 10;
+  EXPECT_FALSE(RenderDataset(val, &stats, &error));
+}
+
 TEST(ViewpointSampler, RealPriorsArePascalLike) {
   Random rng(3);
   const int n = 4000;
