@@ -43,8 +43,10 @@ bool ParseWeightDecay(const std::string& text, double* value,
 void AddRepresentationFlag(FlagTable* flags, train::FitOptions* fit) {
   AddEnumFlag(flags, "representation", &fit->representation,
               cost_functions::ParseRotationParam,
-              cost_functions::RotationParamName, "axis_angle, quaternion",
-              "axis_angle (FC 3, pi*tanh) or quaternion (FC 4, L2 norm)");
+              cost_functions::RotationParamName,
+              cost_functions::RotationParamNames(),
+              "axis_angle (FC 3, pi*tanh), quaternion (FC 4, L2 norm), 6d "
+              "(FC 6, Gram-Schmidt) or svd (FC 9, nearest rotation)");
 }
 
 void AddHiddenFlag(FlagTable* flags, train::FitOptions* fit) {

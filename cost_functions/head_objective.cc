@@ -1,6 +1,5 @@
 #include "cost_functions/head_objective.h"
 
-#include <ceres/jet.h>
 #include <ceres/normal_prior.h>
 #include <glog/logging.h>
 
@@ -26,38 +25,6 @@ class AngleLoss : public ceres::LossFunction {
  private:
   double d_;
 };
-
-template <int N>
-using Jet = ceres::Jet<double, N>;
-
-// r = Log residual of the raw output and dr/doutput (3 x outputs, row-major).
-// GCC 12 reports the Jets' vectorised derivative lanes as maybe
-// uninitialised here (a false positive: Jet's constructor sets every lane
-// and Log*Error writes every residual); silenced for this function only.
-#pragma GCC diagnostic push
-#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
-void LogResidualAndJacobian(RotationParam param, const double* output,
-                            const RotationTarget& target, double* r,
-                            double* jacobian) {
-  if (param == RotationParam::kAxisAngle) {
-    Jet<3> o[3], res[3];
-    for (int i = 0; i < 3; ++i) o[i] = Jet<3>(output[i], i);
-    LogAxisAngleError(o, target, res);
-    for (int i = 0; i < 3; ++i) {
-      r[i] = res[i].a;
-      for (int j = 0; j < 3; ++j) jacobian[i * 3 + j] = res[i].v[j];
-    }
-  } else {
-    Jet<4> o[4], res[3];
-    for (int i = 0; i < 4; ++i) o[i] = Jet<4>(output[i], i);
-    LogQuaternionError(o, target, res);
-    for (int i = 0; i < 3; ++i) {
-      r[i] = res[i].a;
-      for (int j = 0; j < 4; ++j) jacobian[i * 4 + j] = res[i].v[j];
-    }
-  }
-}
-#pragma GCC diagnostic pop
 
 }  // namespace
 
@@ -192,7 +159,7 @@ double HeadSampleLoss(RotationParam param, const HeadLoss& loss,
       return PoseLossAndGradient(param, PoseLoss::kGeodesic, output, target,
                                  gradient);
     case HeadLoss::Kind::kLogRobust: {
-      double r[3], jacobian[12];
+      double r[3], jacobian[3 * kMaxOutputs];
       LogResidualAndJacobian(param, output, target, r, jacobian);
       const double s = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
       double rho, drho;
@@ -265,7 +232,7 @@ double HeadObjectiveT<T>::Evaluate(const HeadLoss& loss,
     sample_losses_.resize(rows);
 #pragma omp parallel for schedule(static)
     for (int i = 0; i < rows; ++i) {
-      double o[4], g[4];
+      double o[kMaxOutputs], g[kMaxOutputs];
       for (int j = 0; j < m; ++j) o[j] = output.data()[i * m + j];
       sample_losses_[i] = HeadSampleLoss(
           param_, loss, o, data_->targets[begin + i], gradient ? g : nullptr);
@@ -333,13 +300,26 @@ bool HeadFirstOrderFunctionT<T>::Evaluate(const double* parameters,
   return true;
 }
 
+network::PoseOutput PoseOutputOf(RotationParam param) {
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      return network::PoseOutput::kAxisAngle;
+    case RotationParam::kQuaternion:
+      return network::PoseOutput::kQuaternion;
+    case RotationParam::kSixD:
+      return network::PoseOutput::kSixD;
+    case RotationParam::kSvd:
+      return network::PoseOutput::kSvd;
+  }
+  return network::PoseOutput::kAxisAngle;
+}
+
 void AddOutputLayerRidge(ceres::Problem* problem, double* weights, int size,
                          int64_t num_samples, double lambda) {
   if (!(lambda > 0)) return;
   // ceres::NormalPrior: r = A (x - b) with A = sqrt(n lambda) I, b = 0.
-  const ceres::Matrix a =
-      std::sqrt(static_cast<double>(num_samples) * lambda) *
-      ceres::Matrix::Identity(size, size);
+  const ceres::Matrix a = std::sqrt(static_cast<double>(num_samples) * lambda) *
+                          ceres::Matrix::Identity(size, size);
   problem->AddResidualBlock(
       new ceres::NormalPrior(a, ceres::Vector::Zero(size)), nullptr, weights);
 }
@@ -371,7 +351,7 @@ bool OutputLayerCost::Evaluate(double const* const* parameters,
                                double* residuals, double** jacobians) const {
   const double* W = parameters[0];
   const double* b = parameters[1];
-  double o[4] = {}, dody[4];  // axis-angle uses 3 entries
+  double o[kMaxOutputs] = {}, dody[kMaxOutputs];
   for (int k = 0; k < outputs_; ++k) {
     double acc = b[k];
     const double* row = W + k * hidden_dim_;
@@ -381,15 +361,16 @@ bool OutputLayerCost::Evaluate(double const* const* parameters,
       o[k] = tanh_scale_ * t;
       dody[k] = tanh_scale_ * (1 - t * t);
     } else {
-      o[k] = acc;  // the Log residual is invariant to the scale of q
+      // Linear outputs (the quaternion's scale drops out of the residual).
+      o[k] = acc;
       dody[k] = 1;
     }
   }
-  double jacobian_o[12];
+  double jacobian_o[3 * kMaxOutputs];
   LogResidualAndJacobian(param_, o, *target_, residuals, jacobian_o);
   if (jacobians == nullptr) return true;
   // dr/dy = dr/do diag(do/dy).
-  double jacobian_y[12];
+  double jacobian_y[3 * kMaxOutputs];
   for (int i = 0; i < 3; ++i) {
     for (int k = 0; k < outputs_; ++k) {
       jacobian_y[i * outputs_ + k] = jacobian_o[i * outputs_ + k] * dody[k];

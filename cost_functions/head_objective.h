@@ -2,7 +2,8 @@
 // (and shared with the first-order solvers in src/train).
 //
 // A head maps a feature f_i to raw outputs o_i (3 for axis-angle after
-// pi*tanh, 4 for a quaternion before or after L2 normalisation). The
+// pi*tanh, 4 for a quaternion before or after L2 normalisation, 6 or 9
+// linear outputs for 6D and SVD). The
 // objective over a set of N samples is the mean per-sample loss
 //
 //   L(theta) = 1/N sum_i loss(o_i(theta), R_i)
@@ -164,22 +165,28 @@ class HeadFirstOrderFunctionT : public ceres::FirstOrderFunction {
 
 // Ridge term of Levenberg-Marquardt on the output layer: one residual block
 // r = sqrt(n lambda) vec(W) on the output weights W (size entries), so that
-// its Ceres cost 1/2 |r|^2 = n lambda/2 |W|^2 is n times HeadFirstOrderFunction's
-// L2 term, as the n per-sample blocks (1/2 sum rho, rho scaled by 2) are n
-// times its mean loss: LM and L-BFGS minimise the same regularised objective.
-// Does nothing when lambda == 0.
+// its Ceres cost 1/2 |r|^2 = n lambda/2 |W|^2 is n times
+// HeadFirstOrderFunction's L2 term, as the n per-sample blocks (1/2 sum rho,
+// rho scaled by 2) are n times its mean loss: LM and L-BFGS minimise the same
+// regularised objective. Does nothing when lambda == 0.
 void AddOutputLayerRidge(ceres::Problem* problem, double* weights, int size,
                          int64_t num_samples, double lambda);
 
 using HeadFirstOrderFunction = HeadFirstOrderFunctionT<float>;
 
+// The head's output layer for a parameterisation: pi tanh (axis-angle), L2
+// normalisation (quaternion), linear (6D, SVD).
+network::PoseOutput PoseOutputOf(RotationParam param);
+
 // One sample's residual for Levenberg-Marquardt on the head's output layer
 // y = W h + b with the hidden features h (dimension H) fixed:
 //   axis-angle  o = s tanh(y),  r = Log(R^T Exp(o))
 //   quaternion  r = Log(R^T R(y))   (scale invariant: no normalisation needed)
+//   6D, SVD     r = Log(R^T R(y))   with R(y) Gram-Schmidt or the nearest
+//                                   rotation (pose_losses.h)
 // Parameter blocks: W (row-major, out x H) and b (out). Residuals: 3.
 // Jacobians are analytic: dr/dW = (dr/dy) (x) h^T, dr/db = dr/dy, with dr/dy
-// from forward-mode Jets through the 3- or 4-input Log residual.
+// from LogResidualAndJacobian.
 class OutputLayerCost : public ceres::CostFunction {
  public:
   OutputLayerCost(RotationParam param, double tanh_scale, const float* hidden,

@@ -6,13 +6,61 @@
 
 namespace posereg::cost_functions {
 
-const char* RotationParamName(RotationParam param) {
-  return param == RotationParam::kAxisAngle ? "axis_angle" : "quaternion";
+namespace {
+
+template <int N>
+using Jet = ceres::Jet<double, N>;
+
+// r = Error(output) on N-dimensional Jets, and dr/doutput (3 x N).
+// GCC 12 reports the Jets' vectorised derivative lanes as maybe
+// uninitialised here (a false positive: Jet's constructor sets every lane
+// and the error functions write every residual); silenced for this function
+// only.
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+template <int N, typename ErrorFn>
+void JetResidual(const double* output, const RotationTarget& target,
+                 ErrorFn error_fn, double* r, double* jacobian) {
+  Jet<N> o[N], res[3];
+  for (int i = 0; i < N; ++i) o[i] = Jet<N>(output[i], i);
+  error_fn(o, target, res);
+  for (int i = 0; i < 3; ++i) {
+    r[i] = res[i].a;
+    if (jacobian != nullptr) {
+      for (int j = 0; j < N; ++j) jacobian[i * N + j] = res[i].v[j];
+    }
+  }
+}
+#pragma GCC diagnostic pop
+
+// The 6D prediction's Log residual: Gram-Schmidt, then the relative
+// quaternion of the rotation (Shepperd's method is smooth on each branch).
+template <typename T>
+void LogSixDError(const T* pred, const RotationTarget& target, T* residual) {
+  const so3::Vec4<T> q = so3::RotationToQuaternion(so3::SixDToRotation(pred));
+  LogQuaternionError(q.data(), target, residual);
 }
 
+}  // namespace
+
+const char* RotationParamName(RotationParam param) {
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      return "axis_angle";
+    case RotationParam::kQuaternion:
+      return "quaternion";
+    case RotationParam::kSixD:
+      return "6d";
+    case RotationParam::kSvd:
+      return "svd";
+  }
+  return "?";
+}
+
+const char* RotationParamNames() { return "axis_angle, quaternion, 6d, svd"; }
+
 bool ParseRotationParam(const std::string& name, RotationParam* param) {
-  for (RotationParam p :
-       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam p : kRotationParams) {
     if (name == RotationParamName(p)) {
       *param = p;
       return true;
@@ -21,27 +69,91 @@ bool ParseRotationParam(const std::string& name, RotationParam* param) {
   return false;
 }
 
+void LogResidualAndJacobian(RotationParam param, const double* output,
+                            const RotationTarget& target, double* r,
+                            double* jacobian) {
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      JetResidual<3>(
+          output, target,
+          [](const auto* p, const RotationTarget& t, auto* res) {
+            LogAxisAngleError(p, t, res);
+          },
+          r, jacobian);
+      return;
+    case RotationParam::kQuaternion:
+      JetResidual<4>(
+          output, target,
+          [](const auto* p, const RotationTarget& t, auto* res) {
+            LogQuaternionError(p, t, res);
+          },
+          r, jacobian);
+      return;
+    case RotationParam::kSixD:
+      JetResidual<6>(
+          output, target,
+          [](const auto* p, const RotationTarget& t, auto* res) {
+            LogSixDError(p, t, res);
+          },
+          r, jacobian);
+      return;
+    case RotationParam::kSvd: {
+      // M row-major: Eigen's Map of a row-major 3x3.
+      const so3::Mat3<double> M =
+          Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+              output);
+      Eigen::Matrix<double, 4, 9> dq_dm;
+      const so3::Vec4<double> q =
+          so3::ProcrustesQuaternion(M, jacobian ? &dq_dm : nullptr);
+      double dr_dq[12];
+      JetResidual<4>(
+          q.data(), target,
+          [](const auto* p, const RotationTarget& t, auto* res) {
+            LogQuaternionError(p, t, res);
+          },
+          r, jacobian ? dr_dq : nullptr);
+      if (jacobian == nullptr) return;
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 9; ++j) {
+          double sum = 0;
+          for (int k = 0; k < 4; ++k) sum += dr_dq[i * 4 + k] * dq_dm(k, j);
+          jacobian[i * 9 + j] = sum;
+        }
+      }
+      return;
+    }
+  }
+}
+
 namespace {
 
-// loss = |r(pred)| with r the Log residual, gradient = (dr/dpred)^T r / |r|;
-// Error(pred, target, r) evaluates r on N-dimensional Jets.
-template <int N, typename ErrorFn>
-double LogNormLossAndGradient(const double* pred, const RotationTarget& target,
-                              ErrorFn error_fn, double* gradient) {
-  using Jet = ceres::Jet<double, N>;
-  Jet pred_jet[N];
-  for (int i = 0; i < N; ++i) pred_jet[i] = Jet(pred[i], i);
-  Jet r[3];
-  error_fn(pred_jet, target, r);
-  const double loss =
-      std::sqrt(r[0].a * r[0].a + r[1].a * r[1].a + r[2].a * r[2].a);
+// loss = |r|, gradient = (dr/dpred)^T r / |r| (0 at r = 0).
+double GeodesicLossAndGradient(RotationParam param, const double* pred,
+                               const RotationTarget& target, double* gradient) {
+  const int n = NumOutputs(param);
+  double r[3], jacobian[3 * kMaxOutputs];
+  LogResidualAndJacobian(param, pred, target, r, gradient ? jacobian : nullptr);
+  const double loss = std::sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
   if (gradient != nullptr) {
-    for (int i = 0; i < N; ++i) gradient[i] = 0.0;
+    for (int i = 0; i < n; ++i) gradient[i] = 0.0;
     if (loss > 0.0) {
       for (int k = 0; k < 3; ++k) {
-        for (int i = 0; i < N; ++i) gradient[i] += r[k].a * r[k].v[i] / loss;
+        for (int i = 0; i < n; ++i)
+          gradient[i] += r[k] * jacobian[k * n + i] / loss;
       }
     }
+  }
+  return loss;
+}
+
+// |pred - target|^2 over n entries, gradient 2 (pred - target).
+double SquaredDifference(const double* pred, const double* target, int n,
+                         double* gradient) {
+  double loss = 0;
+  for (int i = 0; i < n; ++i) {
+    const double e = pred[i] - target[i];
+    loss += e * e;
+    if (gradient != nullptr) gradient[i] = 2.0 * e;
   }
   return loss;
 }
@@ -51,23 +163,15 @@ double LogNormLossAndGradient(const double* pred, const RotationTarget& target,
 double GeodesicAxisAngleLossAndGradient(const double* pred,
                                         const RotationTarget& target,
                                         double* gradient) {
-  return LogNormLossAndGradient<3>(
-      pred, target,
-      [](const auto* p, const RotationTarget& t, auto* r) {
-        LogAxisAngleError(p, t, r);
-      },
-      gradient);
+  return GeodesicLossAndGradient(RotationParam::kAxisAngle, pred, target,
+                                 gradient);
 }
 
 double GeodesicQuaternionLossAndGradient(const double* pred,
                                          const RotationTarget& target,
                                          double* gradient) {
-  return LogNormLossAndGradient<4>(
-      pred, target,
-      [](const auto* p, const RotationTarget& t, auto* r) {
-        LogQuaternionError(p, t, r);
-      },
-      gradient);
+  return GeodesicLossAndGradient(RotationParam::kQuaternion, pred, target,
+                                 gradient);
 }
 
 double MseAxisAngleLossAndGradient(const double* pred,
@@ -95,22 +199,65 @@ double MseQuaternionLossAndGradient(const double* pred,
 double PoseLossAndGradient(RotationParam param, PoseLoss loss,
                            const double* pred, const RotationTarget& target,
                            double* gradient) {
-  if (param == RotationParam::kAxisAngle) {
-    return loss == PoseLoss::kGeodesic
-               ? GeodesicAxisAngleLossAndGradient(pred, target, gradient)
-               : MseAxisAngleLossAndGradient(pred, target, gradient);
+  if (loss == PoseLoss::kGeodesic) {
+    return GeodesicLossAndGradient(param, pred, target, gradient);
   }
-  return loss == PoseLoss::kGeodesic
-             ? GeodesicQuaternionLossAndGradient(pred, target, gradient)
-             : MseQuaternionLossAndGradient(pred, target, gradient);
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      return MseAxisAngleLossAndGradient(pred, target, gradient);
+    case RotationParam::kQuaternion:
+      return MseQuaternionLossAndGradient(pred, target, gradient);
+    case RotationParam::kSixD:
+    case RotationParam::kSvd: {
+      double rep[kMaxOutputs];
+      RotationToOutput(param, target.rotation, rep);
+      return SquaredDifference(pred, rep, NumOutputs(param), gradient);
+    }
+  }
+  return 0;
 }
 
 so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred) {
-  if (param == RotationParam::kAxisAngle) {
-    return so3::Exp(so3::Vec3<double>(pred[0], pred[1], pred[2]));
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      return so3::Exp(so3::Vec3<double>(pred[0], pred[1], pred[2]));
+    case RotationParam::kQuaternion:
+      return so3::QuaternionToRotation(
+          so3::Vec4<double>(pred[0], pred[1], pred[2], pred[3]));
+    case RotationParam::kSixD:
+      return so3::SixDToRotation(pred);
+    case RotationParam::kSvd:
+      return so3::ProjectToRotation(
+          Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(pred));
   }
-  return so3::QuaternionToRotation(
-      so3::Vec4<double>(pred[0], pred[1], pred[2], pred[3]));
+  return so3::Mat3<double>::Identity();
+}
+
+void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
+                      double* output) {
+  switch (param) {
+    case RotationParam::kAxisAngle: {
+      const so3::Vec3<double> w = so3::Log(R);
+      for (int i = 0; i < 3; ++i) output[i] = w(i);
+      return;
+    }
+    case RotationParam::kQuaternion: {
+      const so3::Vec4<double> q = so3::RotationToQuaternion(R);
+      for (int i = 0; i < 4; ++i) output[i] = q(i);
+      return;
+    }
+    case RotationParam::kSixD:
+      for (int i = 0; i < 3; ++i) {
+        output[i] = R(i, 0);
+        output[3 + i] = R(i, 1);
+      }
+      return;
+    case RotationParam::kSvd:
+      for (int i = 0; i < 3; ++i) {
+        for (int j = 0; j < 3; ++j) output[3 * i + j] = R(i, j);
+      }
+      return;
+  }
 }
 
 }  // namespace posereg::cost_functions

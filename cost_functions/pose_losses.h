@@ -26,18 +26,40 @@ namespace posereg::cost_functions {
 enum class RotationParam {
   kAxisAngle,   // 3 outputs w, R = Exp(w)
   kQuaternion,  // 4 outputs (w, x, y, z), R = R(q / |q|)
+  kSixD,        // 6 outputs (a1, a2), R = Gram-Schmidt (so3::SixDToRotation)
+  kSvd,         // 9 outputs M (row-major), R = the rotation nearest to M
+                // (so3::ProcrustesQuaternion; the SVD projection)
 };
 
+// Every parameterisation, in declaration order.
+inline constexpr RotationParam kRotationParams[] = {
+    RotationParam::kAxisAngle, RotationParam::kQuaternion, RotationParam::kSixD,
+    RotationParam::kSvd};
+
 // The one spelling of each parameterisation, in flags and in heads files:
-// "axis_angle", "quaternion". Parse refuses any other name (false, *param
-// unchanged).
+// "axis_angle", "quaternion", "6d", "svd". Parse refuses any other name
+// (false, *param unchanged).
 const char* RotationParamName(RotationParam param);
 bool ParseRotationParam(const std::string& name, RotationParam* param);
+// The names above, comma-separated, for help texts and error messages.
+const char* RotationParamNames();
 
-// Number of network outputs of a parameterisation (3 or 4).
+// Number of network outputs of a parameterisation (3, 4, 6 or 9).
 constexpr int NumOutputs(RotationParam param) {
-  return param == RotationParam::kAxisAngle ? 3 : 4;
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      return 3;
+    case RotationParam::kQuaternion:
+      return 4;
+    case RotationParam::kSixD:
+      return 6;
+    case RotationParam::kSvd:
+      return 9;
+  }
+  return 0;
 }
+// The largest NumOutputs: the size of per-sample output buffers.
+constexpr int kMaxOutputs = 9;
 
 // Which per-sample loss a head is trained with.
 enum class PoseLoss {
@@ -172,24 +194,36 @@ T MseQuaternionLoss(const T* pred, const RotationTarget& target) {
 }
 
 // ---------------------------------------------------------------------------
-// Double precision loss + gradient with respect to the raw outputs, for the
-// network backward pass. `gradient` (3 or 4 entries) may be null.
-//
-// The geodesic versions return the same angle as GeodesicAxisAngleLoss /
-// GeodesicQuaternionLoss but compute it as |r| with r the Log residual, and
-// the gradient as (dr/dpred)^T r / |r| (forward-mode Jets through r). This
-// keeps full accuracy at small angles, where the arccos form loses half of
-// the digits of the value and more of the gradient. At exactly zero error
-// the loss is not differentiable (it is a cone); the gradient returned there
-// is 0, a valid subgradient.
+// Every parameterisation, double precision.
 
+// The Log residual r = Log(R_gt^T R(output)) (3 entries) and, when
+// `jacobian` is not null, dr/doutput (3 x NumOutputs(param), row-major).
+// Axis-angle, quaternion and 6D go through forward-mode Jets; SVD chains
+// the Jets' dr/dq* with so3::ProcrustesQuaternion's dq*/dM.
+void LogResidualAndJacobian(RotationParam param, const double* output,
+                            const RotationTarget& target, double* r,
+                            double* jacobian);
+
+// Loss + gradient with respect to the raw outputs, for the network backward
+// pass. `gradient` (NumOutputs(param) entries) may be null.
+//
+// The geodesic loss is |r| with r the Log residual, its gradient
+// (dr/dpred)^T r / |r|. This is the angle of GeodesicAxisAngleLoss /
+// GeodesicQuaternionLoss at full accuracy at small angles, where the arccos
+// form loses half of the digits of the value and more of the gradient. At
+// exactly zero error the loss is not differentiable (it is a cone); the
+// gradient returned there is 0, a valid subgradient.
+//
+// The MSE loss is |e|^2 (gradient 2 e) with e the difference in
+// representation space: pred - Log(R_gt) (axis-angle), pred - s q_gt
+// (quaternion, the nearer sign), pred - (first two columns of R_gt) (6D),
+// pred - R_gt row-major (SVD: the squared chordal distance once projected).
 double GeodesicAxisAngleLossAndGradient(const double* pred,
                                         const RotationTarget& target,
                                         double* gradient);
 double GeodesicQuaternionLossAndGradient(const double* pred,
                                          const RotationTarget& target,
                                          double* gradient);
-// Gradient 2 e.
 double MseAxisAngleLossAndGradient(const double* pred,
                                    const RotationTarget& target,
                                    double* gradient);
@@ -203,8 +237,15 @@ double PoseLossAndGradient(RotationParam param, PoseLoss loss,
                            const double* pred, const RotationTarget& target,
                            double* gradient);
 
-// The rotation a head output stands for: Exp(w), or R(q / |q|).
+// The rotation a head output stands for: Exp(w), R(q / |q|), the
+// Gram-Schmidt rotation of (a1, a2), or the rotation nearest to M.
 so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred);
+
+// The output of a parameterisation that stands for R (the MSE target):
+// Log(R), q(R) with w >= 0, R's first two columns, or R row-major;
+// NumOutputs(param) entries.
+void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
+                      double* output);
 
 }  // namespace posereg::cost_functions
 

@@ -557,7 +557,17 @@ bool CutArchitecture(const ArchitectureSpec& spec,
 }
 
 int PoseOutputDim(PoseOutput output) {
-  return output == PoseOutput::kAxisAngle ? 3 : 4;
+  switch (output) {
+    case PoseOutput::kAxisAngle:
+      return 3;
+    case PoseOutput::kQuaternion:
+      return 4;
+    case PoseOutput::kSixD:
+      return 6;
+    case PoseOutput::kSvd:
+      return 9;
+  }
+  return 0;
 }
 
 ArchitectureSpec PoseHeadSpec(const PoseHeadOptions& options) {
@@ -604,8 +614,10 @@ ArchitectureSpec PoseHeadSpec(const PoseHeadOptions& options) {
   if (options.output == PoseOutput::kAxisAngle) {
     out.type = LayerType::kScaledTanh;
     out.scale = kPi;
-  } else {
+  } else if (options.output == PoseOutput::kQuaternion) {
     out.type = LayerType::kL2Normalize;
+  } else {
+    return spec;  // linear outputs
   }
   spec.layers.push_back(out);
   return spec;

@@ -131,11 +131,14 @@ bool CutArchitecture(const ArchitectureSpec& spec,
 // ---------------------------------------------------------------------------
 // Pose heads. A head is its own small sequential network on a feature vector:
 //   for each hidden size h:  fc<i> (h) -> bn<i> -> relu<i>
-//   then fc_out (3 or 4) -> pose (scaled_tanh pi, or l2_normalize)
+//   then fc_out (3, 4, 6 or 9) -> pose (scaled_tanh pi, or l2_normalize;
+//   none for the linear 6D and SVD outputs, which fc_out ends)
 // e.g. hidden {4096, 500}: [N,4096] -> 4096 -> 500 -> 3.
 enum class PoseOutput {
   kAxisAngle,  // 3 outputs, pi * tanh: an axis-angle vector of norm <= pi*sqrt3
   kQuaternion,  // 4 outputs, L2-normalised (w, x, y, z)
+  kSixD,        // 6 linear outputs (two 3-vectors, Gram-Schmidt downstream)
+  kSvd,         // 9 linear outputs (a 3x3 matrix, projected downstream)
 };
 struct PoseHeadOptions {
   std::string name = "pose_head";

@@ -23,6 +23,9 @@ and when w == 0 the first non-zero of x, y, z positive; matrices row-major):
                    distances near 0 and near pi.
   projections.csv  a 3D point, a view and a PASCAL3D+ camera, and the pixel
                    computed step by step as docs/pascal3d_conventions.md states.
+  head_outputs.csv 6D head outputs (a1, a2) with their Gram-Schmidt rotation
+                   (scipy.linalg.qr), and 3x3 matrices M with the nearest
+                   rotation (scipy.linalg.svd), row-major.
 """
 
 import argparse
@@ -234,6 +237,42 @@ def projections(rng):
     return header, rows
 
 
+def head_outputs(rng):
+    """6D and 9D head outputs and their rotations by SciPy's linear algebra.
+
+    6D (Zhou et al. 2019): R's columns are the Q of the QR decomposition of
+    the 3x2 matrix [a1 a2] with the signs that make R's diagonal positive
+    (that is Gram-Schmidt), completed by b1 x b2. 9D (Levinson et al. 2020):
+    U diag(1, 1, det(U V^T)) V^T from scipy.linalg.svd of M. Random
+    Gaussian outputs, scaled ones, and near-degenerate 6D pairs (a2 almost
+    parallel to a1) and 9D matrices (rank 2, negative determinant).
+    """
+    from scipy import linalg
+    rows = []
+    for k in range(200):
+        a = rng.normal(size=6) * (10.0 ** rng.uniform(-2, 2))
+        if k % 10 == 9:
+            a[3:] = a[:3] * 1.7 + 1e-3 * rng.normal(size=3)
+        q, r = linalg.qr(np.stack([a[:3], a[3:]], axis=1), mode="economic")
+        q = q * np.sign(np.diag(r))
+        b = np.column_stack([q[:, 0], q[:, 1], np.cross(q[:, 0], q[:, 1])])
+        m = rng.normal(size=(3, 3)) * (10.0 ** rng.uniform(-2, 2))
+        if k % 10 == 8:
+            m[2] = m[0] + m[1]  # rank 2
+        if k % 10 == 7:
+            m[0] = -m[0] if linalg.det(m) > 0 else m[0]  # det < 0
+        u, _, vt = linalg.svd(m)
+        d = np.diag([1.0, 1.0, np.sign(linalg.det(u @ vt))])
+        p = u @ d @ vt
+        rows.append(list(a) + list(b.reshape(-1)) + list(m.reshape(-1)) +
+                    list(p.reshape(-1)))
+    header = (["a%d" % i for i in range(6)] +
+              ["r6_%d%d" % (i, j) for i in range(3) for j in range(3)] +
+              ["m%d%d" % (i, j) for i in range(3) for j in range(3)] +
+              ["r9_%d%d" % (i, j) for i in range(3) for j in range(3)])
+    return header, rows
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     here = os.path.dirname(os.path.abspath(__file__))
@@ -244,7 +283,8 @@ def main():
     os.makedirs(args.out, exist_ok=True)
     rng = np.random.default_rng(args.seed)
     for name, make in [("conversions", conversions), ("viewpoints", viewpoints),
-                       ("distances", distances), ("projections", projections)]:
+                       ("distances", distances), ("projections", projections),
+                       ("head_outputs", head_outputs)]:
         header, rows = make(rng)
         write_csv(os.path.join(args.out, name + ".csv"), header, rows)
 

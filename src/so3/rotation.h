@@ -191,8 +191,46 @@ Vec4<T> QuaternionConjugate(const Vec4<T>& q) {
   return Vec4<T>(q(0), -q(1), -q(2), -q(3));
 }
 
-// Projects a 3x3 matrix to the nearest rotation (Frobenius norm) through the
-// SVD; for tools that read rotations from text files. double only.
+// The rotation of a continuous 6D vector (a1, a2), two 3-vectors (Zhou et
+// al. 2019): Gram-Schmidt, R = [b1 b2 b3] by columns with
+//   b1 = a1 / |a1|,  b2 = (a2 - <b1, a2> b1) / |...|,  b3 = b1 x b2.
+// Smooth wherever a1 != 0 and a2 is not parallel to a1; the inverse is
+// "the first two columns of R".
+template <typename T>
+Mat3<T> SixDToRotation(const T* a) {
+  using std::sqrt;
+  const Vec3<T> a1(a[0], a[1], a[2]), a2(a[3], a[4], a[5]);
+  const Vec3<T> b1 = a1 / sqrt(a1.squaredNorm());
+  Vec3<T> u = a2 - b1.dot(a2) * b1;
+  // A second projection restores the orthogonality that cancellation loses
+  // when a2 is nearly parallel to a1 ("twice is enough"); it is zero, and
+  // so is its first-order change, in exact arithmetic.
+  u -= b1.dot(u) * b1;
+  const Vec3<T> b2 = u / sqrt(u.squaredNorm());
+  Mat3<T> R;
+  R.col(0) = b1;
+  R.col(1) = b2;
+  R.col(2) = Hat(b1) * b2;  // b1 x b2
+  return R;
+}
+
+// The special orthogonal Procrustes problem: the rotation nearest to a 3x3
+// matrix M in the Frobenius norm, R* = argmax_{R in SO(3)} tr(R^T M), which is
+// U diag(1, 1, det(U V^T)) V^T for M = U S V^T (the SVD head of Levinson et
+// al. 2020). Solved as the unit quaternion q* maximising q^T K(M) q, since
+// tr(R(q)^T M) = q^T K(M) q for unit q with the symmetric 4x4 K linear in M
+// (Horn 1987): q* is K's eigenvector of the largest eigenvalue l1, with the
+// canonical sign (w >= 0). The 4x9 Jacobian dq*/dM (M row-major), when
+// asked for, is first-order eigenvector perturbation:
+//   dq* = sum_{k > 1} v_k (v_k^T dK q*) / (l1 - l_k),
+// unbounded as the eigenvalue gap l1 - l2 closes (M of rank <= 1, or with
+// two equal smallest singular values of the wrong determinant sign); gaps
+// below 1e-12 |K| are clamped there. double only.
+Vec4<double> ProcrustesQuaternion(
+    const Mat3<double>& M, Eigen::Matrix<double, 4, 9>* jacobian = nullptr);
+
+// Projects a 3x3 matrix to the nearest rotation (Frobenius norm):
+// R(ProcrustesQuaternion(m)); for tools that read rotations from text files.
 Mat3<double> ProjectToRotation(const Mat3<double>& m);
 
 // True when R^T R = I and det R = 1 within tol (entry-wise).

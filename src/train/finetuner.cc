@@ -130,7 +130,7 @@ double WeightedGeodesicLoss(RotationParam param,
   CHECK_GE(static_cast<int>(weights.size()), n);
   double total = 0;
   for (int i = 0; i < n; ++i) {
-    double o[4], g[4];
+    double o[cost_functions::kMaxOutputs], g[cost_functions::kMaxOutputs];
     for (int j = 0; j < m; ++j) o[j] = poses.data()[i * m + j];
     const double loss = cost_functions::PoseLossAndGradient(
         param, cost_functions::PoseLoss::kGeodesic, o, targets[i], g);
@@ -492,7 +492,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
                                                     targets, weights, nullptr);
         if (!mederr) continue;
         for (int r = 0; r < rows; ++r) {
-          double out[4];
+          double out[cost_functions::kMaxOutputs];
           for (int j = 0; j < m; ++j) out[j] = poses.data()[r * m + j];
           errors[set[begin + r].head].push_back(eval::GeodesicErrorDegrees(
               cost_functions::OutputToRotation(heads.representation, out),

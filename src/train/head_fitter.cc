@@ -73,9 +73,13 @@ void InitializeFromMeanRotation(const FitOptions& options,
           std::atanh(std::clamp(w(k) / so3::kPi, -0.95, 0.95)));
     }
   } else {
-    const Eigen::Vector4d q = so3::RotationToQuaternion(R);
-    for (int k = 0; k < 4; ++k)
-      bias->value.data()[k] = static_cast<float>(q(k));
+    // Linear outputs: the bias is the mean rotation's own representation.
+    double rep[cost_functions::kMaxOutputs];
+    cost_functions::RotationToOutput(options.representation, R, rep);
+    for (int k = 0; k < cost_functions::NumOutputs(options.representation);
+         ++k) {
+      bias->value.data()[k] = static_cast<float>(rep[k]);
+    }
   }
 }
 
@@ -399,7 +403,8 @@ void RunFirstOrder(FitContext& ctx) {
         network::Tensor grad = grad_output.ViewAs(network::Shape{rows, m});
         double batch_loss = 0;
         for (int i = 0; i < rows; ++i) {
-          double out[4], g[4];
+          double out[cost_functions::kMaxOutputs],
+              g[cost_functions::kMaxOutputs];
           for (int j = 0; j < m; ++j) out[j] = output.data()[i * m + j];
           batch_loss += cost_functions::HeadSampleLoss(
               o.representation, loss, out,
@@ -921,7 +926,7 @@ std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
         features + begin * d, network::Shape{rows, static_cast<int>(d)});
     const network::Tensor& y = head->Forward(input);
     for (int i = 0; i < rows; ++i) {
-      double o[4];
+      double o[cost_functions::kMaxOutputs];
       for (int j = 0; j < m; ++j) o[j] = y.data()[i * m + j];
       out[begin + i] = cost_functions::OutputToRotation(param, o);
     }
@@ -975,9 +980,7 @@ std::unique_ptr<network::Network> MakeHead(const FitOptions& options,
   network::PoseHeadOptions head;
   head.input_dim = static_cast<int>(feature_dim);
   head.hidden = options.hidden;
-  head.output = options.representation == RotationParam::kAxisAngle
-                    ? network::PoseOutput::kAxisAngle
-                    : network::PoseOutput::kQuaternion;
+  head.output = cost_functions::PoseOutputOf(options.representation);
   head.batch_norm = options.batch_norm;
   head.seed = seed;
   return std::make_unique<network::Network>(network::PoseHeadSpec(head));
@@ -1351,6 +1354,15 @@ HeadSet LoadHeads(const std::string& path) {
             path + ": " + group + ": head input size " +
             std::to_string(heads.heads[c]->input_shape().NumElements()) +
             " differs from feature_dim " + std::to_string(heads.feature_dim));
+      }
+      const int64_t outputs = heads.heads[c]->output_shape().NumElements();
+      if (outputs != cost_functions::NumOutputs(heads.representation)) {
+        throw std::runtime_error(
+            path + ": " + group + ": head output size " +
+            std::to_string(outputs) + " does not fit representation " + rep +
+            " (" +
+            std::to_string(cost_functions::NumOutputs(heads.representation)) +
+            " outputs)");
       }
     }
     return heads;

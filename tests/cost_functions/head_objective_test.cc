@@ -27,9 +27,7 @@ Fixture<T> MakeFixture(RotationParam param, uint64_t seed) {
   network::PoseHeadOptions o;
   o.input_dim = 6;
   o.hidden = {5, 4};
-  o.output = param == RotationParam::kAxisAngle
-                 ? network::PoseOutput::kAxisAngle
-                 : network::PoseOutput::kQuaternion;
+  o.output = PoseOutputOf(param);
   o.seed = seed;
   Fixture<T> f;
   f.head = std::make_unique<network::NetworkT<T>>(network::PoseHeadSpec(o));
@@ -70,8 +68,7 @@ std::vector<HeadLoss> AllLossKinds() {
 // should be almost none at this step) instead of compared.
 // With l2 > 0 the same check covers the L2 (Tikhonov) term's gradient.
 void ExpectGradientMatchesCentralDifferences(double l2) {
-  for (RotationParam param :
-       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param : kRotationParams) {
     for (const HeadLoss& loss : AllLossKinds()) {
       Fixture<double> f = MakeFixture<double>(param, 3);
       HeadObjectiveT<double> objective(f.head.get(), param, &f.data, 5);
@@ -108,10 +105,10 @@ void ExpectGradientMatchesCentralDifferences(double l2) {
             << ": analytic " << gradient[k] << ", numeric " << numeric;
       }
       EXPECT_LE(kinks, 1) << loss.ToString();
-      ::testing::Test::RecordProperty(loss.ToString() +
-                         (param == RotationParam::kAxisAngle ? "_aa" : "_q") +
-                         (l2 > 0 ? "_l2" : ""),
-                     std::to_string(worst));
+      ::testing::Test::RecordProperty(loss.ToString() + "_" +
+                                          RotationParamName(param) +
+                                          (l2 > 0 ? "_l2" : ""),
+                                      std::to_string(worst));
     }
   }
 }
@@ -174,22 +171,21 @@ TEST(HeadObjectiveTest, OutputLayerRidgeIsTheScaledL2Term) {
   std::normal_distribution<double> n(0, 1);
   const int hidden_dim = 5, samples = 7;
   const double lambda = 0.4;
-  for (RotationParam param :
-       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param : kRotationParams) {
     const int outputs = NumOutputs(param);
     std::vector<float> hidden(samples * hidden_dim);
     for (float& x : hidden) x = static_cast<float>(n(rng));
     std::vector<RotationTarget> targets;
-    for (int i = 0; i < samples; ++i) targets.emplace_back(RandomRotation(&rng));
+    for (int i = 0; i < samples; ++i)
+      targets.emplace_back(RandomRotation(&rng));
     std::vector<double> W(outputs * hidden_dim), b(outputs);
     for (double& w : W) w = 0.3 * n(rng);
     for (double& v : b) v = 0.3 * n(rng);
     auto build = [&](ceres::Problem* problem, double ridge) {
       for (int i = 0; i < samples; ++i) {
         problem->AddResidualBlock(
-            new OutputLayerCost(param, so3::kPi,
-                                hidden.data() + i * hidden_dim, hidden_dim,
-                                &targets[i]),
+            new OutputLayerCost(param, so3::kPi, hidden.data() + i * hidden_dim,
+                                hidden_dim, &targets[i]),
             nullptr, W.data(), b.data());
       }
       AddOutputLayerRidge(problem, W.data(), static_cast<int>(W.size()),
@@ -221,15 +217,13 @@ TEST(HeadObjectiveTest, OutputLayerRidgeIsTheScaledL2Term) {
       return c;
     };
     for (size_t k = 0; k < W.size(); ++k) {
-      const double numeric = (cost_at(&W, k, W[k] + 1e-6) -
-                              cost_at(&W, k, W[k] - 1e-6)) /
-                             2e-6;
+      const double numeric =
+          (cost_at(&W, k, W[k] + 1e-6) - cost_at(&W, k, W[k] - 1e-6)) / 2e-6;
       EXPECT_NEAR(gradient[k], numeric, 1e-6) << "W " << k;
     }
     for (size_t k = 0; k < b.size(); ++k) {
-      const double numeric = (cost_at(&b, k, b[k] + 1e-6) -
-                              cost_at(&b, k, b[k] - 1e-6)) /
-                             2e-6;
+      const double numeric =
+          (cost_at(&b, k, b[k] + 1e-6) - cost_at(&b, k, b[k] - 1e-6)) / 2e-6;
       EXPECT_NEAR(gradient[W.size() + k], numeric, 1e-6) << "b " << k;
     }
   }
@@ -240,8 +234,7 @@ TEST(HeadObjectiveTest, OutputLayerRidgeIsTheScaledL2Term) {
 // path, so this guards the float instantiation (views of the cached rows)
 // against diverging from the checked double one.
 TEST(HeadObjectiveTest, FloatObjectiveAgreesWithDoubleObjective) {
-  for (RotationParam param :
-       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param : kRotationParams) {
     for (const HeadLoss& loss : AllLossKinds()) {
       Fixture<float> f32 = MakeFixture<float>(param, 5);
       Fixture<double> f64 = MakeFixture<double>(param, 5);
@@ -275,8 +268,7 @@ TEST(HeadObjectiveTest, FloatObjectiveAgreesWithDoubleObjective) {
 TEST(HeadObjectiveTest, OutputLayerCostJacobianMatchesCentralDifferences) {
   std::mt19937 rng(7);
   std::normal_distribution<double> n(0, 1);
-  for (RotationParam param :
-       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param : kRotationParams) {
     for (int trial = 0; trial < 5; ++trial) {
       const int outputs = NumOutputs(param);
       const int hidden_dim = 6;

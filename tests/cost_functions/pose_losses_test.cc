@@ -31,6 +31,8 @@ struct Case {
   Vec3d offset;  // d
   Vec3d axis_angle_pred;
   Vec4d quaternion_pred;  // random scale and sign
+  double six_d_pred[6];   // R_pred's columns 1, 2: random scales and shear
+  double svd_pred[9];     // R_pred S, S symmetric positive definite
 };
 
 Case MakeCase(std::mt19937* rng, double min_angle, double max_angle) {
@@ -42,7 +44,69 @@ Case MakeCase(std::mt19937* rng, double min_angle, double max_angle) {
   std::uniform_real_distribution<double> scale(0.3, 3.0);
   const double sign = ((*rng)() & 1) ? 1.0 : -1.0;
   c.quaternion_pred = sign * scale(*rng) * so3::RotationToQuaternion(R_pred);
+  // Gram-Schmidt of (s1 c1, s2 c2 + h c1) and the nearest rotation to R S
+  // are R_pred (tests/so3 checks both maps).
+  std::uniform_real_distribution<double> shear(-1.0, 1.0);
+  const Vec3d a1 = scale(*rng) * R_pred.col(0);
+  const Vec3d a2 = scale(*rng) * R_pred.col(1) + shear(*rng) * R_pred.col(0);
+  for (int i = 0; i < 3; ++i) {
+    c.six_d_pred[i] = a1(i);
+    c.six_d_pred[3 + i] = a2(i);
+  }
+  Mat3d A;
+  for (int k = 0; k < 9; ++k) A(k) = 0.3 * shear(*rng);
+  const Mat3d M =
+      R_pred * (scale(*rng) * Mat3d::Identity() + A * A.transpose());
+  for (int i = 0; i < 3; ++i) {
+    for (int j = 0; j < 3; ++j) c.svd_pred[3 * i + j] = M(i, j);
+  }
   return c;
+}
+
+const double* Prediction(const Case& c, RotationParam param) {
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      return c.axis_angle_pred.data();
+    case RotationParam::kQuaternion:
+      return c.quaternion_pred.data();
+    case RotationParam::kSixD:
+      return c.six_d_pred;
+    case RotationParam::kSvd:
+      return c.svd_pred;
+  }
+  return nullptr;
+}
+
+// The losses written out independently of pose_losses.cc: the templated
+// paper formulas for axis-angle and quaternion; for 6D and SVD the known
+// offset angle (geodesic) and the squared differences to R's first two
+// columns or to R itself (MSE).
+double ExpectedLoss(const Case& c, RotationParam param, PoseLoss loss,
+                    const RotationTarget& target) {
+  const double* pred = Prediction(c, param);
+  switch (param) {
+    case RotationParam::kAxisAngle:
+      return loss == PoseLoss::kGeodesic ? GeodesicAxisAngleLoss(pred, target)
+                                         : MseAxisAngleLoss(pred, target);
+    case RotationParam::kQuaternion:
+      return loss == PoseLoss::kGeodesic ? GeodesicQuaternionLoss(pred, target)
+                                         : MseQuaternionLoss(pred, target);
+    case RotationParam::kSixD:
+    case RotationParam::kSvd:
+      break;
+  }
+  if (loss == PoseLoss::kGeodesic) return c.offset.norm();
+  double sum = 0;
+  for (int i = 0; i < 3; ++i) {
+    if (param == RotationParam::kSixD) {
+      sum += std::pow(pred[i] - c.R_gt(i, 0), 2) +
+             std::pow(pred[3 + i] - c.R_gt(i, 1), 2);
+    } else {
+      for (int j = 0; j < 3; ++j)
+        sum += std::pow(pred[3 * i + j] - c.R_gt(i, j), 2);
+    }
+  }
+  return sum;
 }
 
 // Central differences of f at x (n entries), step h.
@@ -185,27 +249,16 @@ TEST_P(LossAndGradientTest, MatchesValueAndCentralDifferences) {
     // quaternion predictions away from the MSE sign switch <q, q_gt> = 0.
     const Case c = MakeCase(&rng, 0.05, kPi - 0.05);
     const RotationTarget target(c.R_gt);
-    const double* pred = param == RotationParam::kAxisAngle
-                             ? c.axis_angle_pred.data()
-                             : c.quaternion_pred.data();
+    const double* pred = Prediction(c, param);
     if (param == RotationParam::kQuaternion && loss_kind == PoseLoss::kMse &&
         std::abs(c.quaternion_pred.normalized().dot(target.quaternion)) <
             0.05) {
       continue;
     }
-    double gradient[4];
+    double gradient[kMaxOutputs];
     const double value =
         PoseLossAndGradient(param, loss_kind, pred, target, gradient);
-    double expected_value;
-    if (param == RotationParam::kAxisAngle) {
-      expected_value = loss_kind == PoseLoss::kGeodesic
-                           ? GeodesicAxisAngleLoss(pred, target)
-                           : MseAxisAngleLoss(pred, target);
-    } else {
-      expected_value = loss_kind == PoseLoss::kGeodesic
-                           ? GeodesicQuaternionLoss(pred, target)
-                           : MseQuaternionLoss(pred, target);
-    }
+    const double expected_value = ExpectedLoss(c, param, loss_kind, target);
     EXPECT_NEAR(value, expected_value, 1e-9);
     const auto f = [&](const double* x) {
       return PoseLossAndGradient(param, loss_kind, x, target, nullptr);
@@ -223,13 +276,69 @@ INSTANTIATE_TEST_SUITE_P(
     ::testing::Values(LossCase{RotationParam::kAxisAngle, PoseLoss::kGeodesic},
                       LossCase{RotationParam::kAxisAngle, PoseLoss::kMse},
                       LossCase{RotationParam::kQuaternion, PoseLoss::kGeodesic},
-                      LossCase{RotationParam::kQuaternion, PoseLoss::kMse}),
+                      LossCase{RotationParam::kQuaternion, PoseLoss::kMse},
+                      LossCase{RotationParam::kSixD, PoseLoss::kGeodesic},
+                      LossCase{RotationParam::kSixD, PoseLoss::kMse},
+                      LossCase{RotationParam::kSvd, PoseLoss::kGeodesic},
+                      LossCase{RotationParam::kSvd, PoseLoss::kMse}),
     [](const ::testing::TestParamInfo<LossCase>& info) {
-      return std::string(info.param.param == RotationParam::kAxisAngle
-                             ? "AxisAngle"
-                             : "Quaternion") +
-             (info.param.loss == PoseLoss::kGeodesic ? "Geodesic" : "Mse");
+      return std::string(RotationParamName(info.param.param)) +
+             (info.param.loss == PoseLoss::kGeodesic ? "_geodesic" : "_mse");
     });
+
+// The Log residual's Jacobian (used by LM and the robust losses) against
+// central differences, for every parameterisation.
+TEST(LogResidualTest, JacobianMatchesCentralDifferences) {
+  std::mt19937 rng(21);
+  for (RotationParam param : kRotationParams) {
+    const int n = NumOutputs(param);
+    for (int trial = 0; trial < 50; ++trial) {
+      const Case c = MakeCase(&rng, 0.05, kPi - 0.05);
+      const RotationTarget target(c.R_gt);
+      const double* pred = Prediction(c, param);
+      double r[3], jacobian[3 * kMaxOutputs];
+      LogResidualAndJacobian(param, pred, target, r, jacobian);
+      EXPECT_NEAR(Vec3d(r[0], r[1], r[2]).norm(), c.offset.norm(), 1e-9);
+      for (int k = 0; k < 3; ++k) {
+        const auto f = [&](const double* x) {
+          double rx[3];
+          LogResidualAndJacobian(param, x, target, rx, nullptr);
+          return rx[k];
+        };
+        const std::vector<double> numeric = CentralDifferences(f, pred, n);
+        for (int i = 0; i < n; ++i) {
+          EXPECT_NEAR(jacobian[k * n + i], numeric[i], 1e-7)
+              << RotationParamName(param) << " residual " << k << " output "
+              << i << " trial " << trial;
+        }
+      }
+    }
+  }
+}
+
+// Every parameterisation's output means a rotation, whatever the raw
+// numbers: R^T R = I and det R = 1.
+TEST(OutputToRotationTest, EveryRawOutputGivesARotation) {
+  std::mt19937 rng(22);
+  std::normal_distribution<double> normal(0, 1);
+  for (RotationParam param : kRotationParams) {
+    for (int trial = 0; trial < 200; ++trial) {
+      double raw[kMaxOutputs];
+      const double scale = std::pow(10.0, normal(rng));
+      for (double& x : raw) x = scale * normal(rng);
+      EXPECT_TRUE(so3::IsRotation(OutputToRotation(param, raw), 1e-6))
+          << RotationParamName(param) << " trial " << trial;
+    }
+    // RotationToOutput is a right inverse: R -> output -> R.
+    for (int trial = 0; trial < 50; ++trial) {
+      const Mat3d R = RandomRotation(&rng);
+      double out[kMaxOutputs];
+      RotationToOutput(param, R, out);
+      EXPECT_LT((OutputToRotation(param, out) - R).cwiseAbs().maxCoeff(), 1e-12)
+          << RotationParamName(param);
+    }
+  }
+}
 
 TEST(GeodesicGradientTest, QuaternionGradientIsOrthogonalToThePrediction) {
   // d_Q is scale invariant, so its gradient has no radial component.

@@ -291,6 +291,59 @@ TEST(ProjectToRotationTest, NearestRotationOfNoisyAndScaledMatrices) {
   EXPECT_TRUE(IsRotation(ProjectToRotation(reflection), 1e-14));
 }
 
+TEST(SixDToRotationTest, InvertsTheFirstTwoColumnsAndIgnoresScaleAndShear) {
+  std::mt19937_64 rng(12);
+  std::uniform_real_distribution<double> scale(0.1, 10.0), shear(-2.0, 2.0);
+  for (int i = 0; i < 200; ++i) {
+    const Mat3d R = RandomRotation(rng);
+    // (s1 c1, s2 c2 + h c1) spans the same oriented plane: Gram-Schmidt
+    // returns R exactly.
+    const Vec3d a1 = scale(rng) * R.col(0);
+    const Vec3d a2 = scale(rng) * R.col(1) + shear(rng) * R.col(0);
+    const double a[6] = {a1(0), a1(1), a1(2), a2(0), a2(1), a2(2)};
+    EXPECT_LT(MaxAbs(SixDToRotation(a) - R), 1e-14);
+  }
+}
+
+// ProcrustesQuaternion's dq*/dM against central differences of q*(M), on
+// random matrices (well separated eigenvalues) and on M = R S with S
+// symmetric positive definite (whose nearest rotation is R).
+TEST(ProcrustesQuaternionTest, JacobianMatchesCentralDifferences) {
+  std::mt19937_64 rng(13);
+  std::normal_distribution<double> normal(0, 1);
+  for (int i = 0; i < 100; ++i) {
+    Mat3d M;
+    for (int k = 0; k < 9; ++k) M(k) = normal(rng);
+    const Mat3d R = RandomRotation(rng);
+    if (i % 2 == 1) {
+      Mat3d A;
+      for (int k = 0; k < 9; ++k) A(k) = 0.3 * normal(rng);
+      M = R * (Mat3d::Identity() + A * A.transpose());
+      EXPECT_LT(MaxAbs(QuaternionToRotation(ProcrustesQuaternion(M)) - R),
+                1e-12);
+    }
+    Eigen::Matrix<double, 4, 9> jacobian;
+    const Vec4d q = ProcrustesQuaternion(M, &jacobian);
+    EXPECT_NEAR(q.norm(), 1.0, 1e-14);
+    const double h = 1e-6;
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) {
+        Mat3d plus = M, minus = M;
+        plus(r, c) += h;
+        minus(r, c) -= h;
+        Vec4d qp = ProcrustesQuaternion(plus), qm = ProcrustesQuaternion(minus);
+        // Both on q's side (the canonical sign can flip where w ~ 0).
+        if (qp.dot(q) < 0) qp = -qp;
+        if (qm.dot(q) < 0) qm = -qm;
+        const Vec4d numeric = (qp - qm) / (2 * h);
+        EXPECT_LT((jacobian.col(3 * r + c) - numeric).cwiseAbs().maxCoeff(),
+                  1e-6)
+            << "matrix " << i << " entry (" << r << ", " << c << ")";
+      }
+    }
+  }
+}
+
 TEST(IsRotationTest, RejectsReflectionsNonOrthogonalAndNonFinite) {
   EXPECT_TRUE(IsRotation(Mat3d::Identity()));
   EXPECT_FALSE(IsRotation(Mat3d(Vec3d(1, 1, -1).asDiagonal())));

@@ -191,5 +191,26 @@ TEST(ScipyFixtureTest, ProjectionsFollowTheConventionsDoc) {
   }
 }
 
+// The 6D and SVD heads' conversions (SixDToRotation, ProjectToRotation
+// through ProcrustesQuaternion) against SciPy's QR and SVD.
+TEST(ScipyFixtureTest, HeadOutputs) {
+  const CsvTable table = ReadSo3Fixture("head_outputs.csv");
+  ASSERT_GE(table.rows.size(), 200u);
+  const int a = table.Column("a0"), r6 = table.Column("r6_00"),
+            m = table.Column("m00"), r9 = table.Column("r9_00");
+  for (size_t r = 0; r < table.rows.size(); ++r) {
+    const std::vector<double>& row = table.rows[r];
+    SCOPED_TRACE(::testing::Message() << "head_outputs.csv data row " << r + 1);
+    const Mat3d six_d = SixDToRotation(row.data() + a);
+    // The near-parallel pairs lose digits in a2 - <b1, a2> b1 in both
+    // implementations (a relative difference of 1e-3): 1e-9 covers them.
+    EXPECT_LT(MaxAbs(six_d - MatrixAt(row, r6)), 1e-9);
+    EXPECT_TRUE(IsRotation(six_d, 1e-12));
+    const Mat3d nearest = ProjectToRotation(MatrixAt(row, m));
+    EXPECT_LT(MaxAbs(nearest - MatrixAt(row, r9)), 1e-9);
+    EXPECT_TRUE(IsRotation(nearest, 1e-12));
+  }
+}
+
 }  // namespace
 }  // namespace posereg::so3

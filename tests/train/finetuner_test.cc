@@ -38,8 +38,8 @@ Eigen::Matrix3d RandomRotation(std::mt19937* rng) {
 // network (network/pose_model.h), in double precision, against central
 // differences, at a few parameters of every layer with parameters.
 TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
-  for (RotationParam param :
-       {RotationParam::kAxisAngle, RotationParam::kQuaternion}) {
+  for (RotationParam param : cost_functions::kRotationParams) {
+    SCOPED_TRACE(cost_functions::RotationParamName(param));
     network::ArchitectureSpec spec;
     std::string error;
     ASSERT_TRUE(
@@ -51,9 +51,7 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
       network::PoseHeadOptions o;
       o.input_dim = 10;
       o.hidden = {6};
-      o.output = param == RotationParam::kAxisAngle
-                     ? network::PoseOutput::kAxisAngle
-                     : network::PoseOutput::kQuaternion;
+      o.output = cost_functions::PoseOutputOf(param);
       o.seed = 11 + h;
       heads.push_back(std::make_unique<network::NetworkT<double>>(
           network::PoseHeadSpec(o)));

@@ -61,11 +61,16 @@ struct SolverCase {
   RotationParam param;
 };
 
+std::string SolverCaseName(const ::testing::TestParamInfo<SolverCase>& info) {
+  return std::string(SolverName(info.param.solver)) + "_" +
+         cost_functions::RotationParamName(info.param.param);
+}
+
 class EverySolverTest : public ::testing::TestWithParam<SolverCase> {};
 
 // The acceptance test: on features that are a fixed random nonlinear
 // embedding of the rotation plus noise, every solver reaches a held-out
-// MedErr under 3 degrees, for both representations.
+// MedErr under 3 degrees, for every representation.
 TEST_P(EverySolverTest, ReachesHeldOutMedErrUnderThreeDegrees) {
   const features::FeatureCache train = Cache(1000, 2);
   const features::FeatureCache val = Cache(200, 3);
@@ -94,12 +99,16 @@ INSTANTIATE_TEST_SUITE_P(
         SolverCase{Solver::kAdam, RotationParam::kAxisAngle},
         SolverCase{Solver::kAdam, RotationParam::kQuaternion},
         SolverCase{Solver::kSgd, RotationParam::kAxisAngle},
-        SolverCase{Solver::kSgd, RotationParam::kQuaternion}),
-    [](const auto& info) {
-      return std::string(SolverName(info.param.solver)) +
-             (info.param.param == RotationParam::kAxisAngle ? "_axis_angle"
-                                                            : "_quaternion");
-    });
+        SolverCase{Solver::kSgd, RotationParam::kQuaternion},
+        SolverCase{Solver::kCeresLbfgs, RotationParam::kSixD},
+        SolverCase{Solver::kCeresLbfgs, RotationParam::kSvd},
+        SolverCase{Solver::kCeresLm, RotationParam::kSixD},
+        SolverCase{Solver::kCeresLm, RotationParam::kSvd},
+        SolverCase{Solver::kAdam, RotationParam::kSixD},
+        SolverCase{Solver::kAdam, RotationParam::kSvd},
+        SolverCase{Solver::kSgd, RotationParam::kSixD},
+        SolverCase{Solver::kSgd, RotationParam::kSvd}),
+    SolverCaseName);
 
 // All parameters and BatchNorm buffers of two heads, bit for bit.
 void ExpectSameHead(network::Network& a, network::Network& b,
@@ -491,12 +500,9 @@ INSTANTIATE_TEST_SUITE_P(
                                  RotationParam::kAxisAngle},
                       SolverCase{Solver::kCeresLm, RotationParam::kQuaternion},
                       SolverCase{Solver::kAdam, RotationParam::kAxisAngle},
-                      SolverCase{Solver::kSgd, RotationParam::kQuaternion}),
-    [](const auto& info) {
-      return std::string(SolverName(info.param.solver)) +
-             (info.param.param == RotationParam::kAxisAngle ? "_axis_angle"
-                                                            : "_quaternion");
-    });
+                      SolverCase{Solver::kSgd, RotationParam::kQuaternion},
+                      SolverCase{Solver::kAdam, RotationParam::kSvd}),
+    SolverCaseName);
 
 }  // namespace
 }  // namespace posereg::train
