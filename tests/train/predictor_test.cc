@@ -21,6 +21,7 @@
 #include <filesystem>
 #include <map>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 
 #include "network/model_file.h"
 #include "network/network.h"
@@ -66,12 +67,14 @@ void SaveRandomHeads(const std::string& path,
                      const std::vector<std::string>& classes,
                      const std::vector<std::string>& without_head,
                      cost_functions::RotationParam representation,
-                     int64_t feature_dim, const std::string& layer = "fc6") {
+                     int64_t feature_dim, const std::string& layer = "fc6",
+                     std::optional<cost_functions::RotationParam>
+                         recorded_representation = std::nullopt) {
   FitOptions o;
   o.hidden = {32};
   o.representation = representation;
   HeadSet heads;
-  heads.representation = representation;
+  heads.representation = recorded_representation.value_or(representation);
   heads.class_names = classes;
   heads.feature_layer = layer;
   heads.feature_model = "random";
@@ -118,6 +121,10 @@ class PredictorTest : public ::testing::Test {
                     cost_functions::RotationParam::kAxisAngle, 1024);
     SaveRandomHeads(QuaternionHeads(), {"car", "chair"}, {},
                     cost_functions::RotationParam::kQuaternion, 1024);
+    SaveRandomHeads(SixDHeads(), {"car", "chair"}, {},
+                    cost_functions::RotationParam::kSixD, 1024);
+    SaveRandomHeads(SvdHeads(), {"car", "chair"}, {},
+                    cost_functions::RotationParam::kSvd, 1024);
   }
   static void TearDownTestSuite() {
     delete root_dir_;  // removes the directory
@@ -148,6 +155,8 @@ class PredictorTest : public ::testing::Test {
   static std::string PaddedCache() { return *root_ + "/padded.h5"; }
   static std::string Heads() { return *root_ + "/heads.h5"; }
   static std::string QuaternionHeads() { return *root_ + "/heads_q.h5"; }
+  static std::string SixDHeads() { return *root_ + "/heads_6d.h5"; }
+  static std::string SvdHeads() { return *root_ + "/heads_svd.h5"; }
 
   // The dataset's objects by sample id.
   static std::map<std::string, data::ObjectSample> Objects() {
@@ -266,6 +275,11 @@ TEST_F(PredictorTest, PredictionEqualsHeadOnCachedFeatureOfTheSameObject) {
 TEST_F(PredictorTest, QuaternionHeadsToo) {
   ExpectPredictionsEqualCache(QuaternionHeads(), Cache(),
                               augment::CropOptions());
+}
+
+TEST_F(PredictorTest, SixDAndSvdHeadsToo) {
+  ExpectPredictionsEqualCache(SixDHeads(), Cache(), augment::CropOptions());
+  ExpectPredictionsEqualCache(SvdHeads(), Cache(), augment::CropOptions());
 }
 
 TEST_F(PredictorTest, CropSettingsFromTheCacheReproduceItsFeatures) {
@@ -448,6 +462,14 @@ TEST_F(PredictorTest, BadInputGivesOneClearError) {
                   cost_functions::RotationParam::kAxisAngle, 1024, "fc9");
   EXPECT_FALSE(create(Model(), dir + "/fc9.h5"));
   EXPECT_THAT(error, HasSubstr("feature_layer 'fc9' is not a layer"));
+  // Heads whose output size does not fit the recorded representation (4
+  // quaternion outputs read as 6D).
+  SaveRandomHeads(dir + "/mislabelled.h5", {"car"}, {},
+                  cost_functions::RotationParam::kQuaternion, 1024, "fc6",
+                  cost_functions::RotationParam::kSixD);
+  EXPECT_FALSE(create(Model(), dir + "/mislabelled.h5"));
+  EXPECT_THAT(error, HasSubstr("head output size 4 does not fit "
+                               "representation 6d (6 outputs)"));
   // A model without input normalisation.
   SaveRandomModel(dir + "/bare.h5", 3, false);
   EXPECT_FALSE(create(dir + "/bare.h5", Heads()));
