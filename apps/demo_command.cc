@@ -11,7 +11,8 @@
 //   2. cache    fc6 features of the shipped default network (training set
 //               flip-augmented)
 //   3. fit      one head per category with the default Ceres solver, and
-//               with Adam for comparison; each keeps the iterate with the
+//               with Adam for comparison, both with the SVD output (the
+//               nearest rotation to 9 outputs); each keeps the iterate with the
 //               best validation MedErr (imagenet_val) and stops early
 //   4. finetune the features and heads end to end on all training images
 //               (the fitted ones and the fine-tuning set), keeping the
@@ -42,8 +43,8 @@
 #include "src/data/pascal3d_types.h"
 #include "src/eval/results_writer.h"
 #include "src/eval/tables.h"
-#include "src/render/photo_library.h"
 #include "src/features/feature_cache.h"
+#include "src/render/photo_library.h"
 #include "src/train/cache_predictions.h"
 #include "src/train/flip_tta.h"
 #include "src/train/head_fitter.h"
@@ -193,6 +194,12 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
   // twice larger training set keeps the demo within its time budget.
   fit_ceres.fit.weight_decay = 1;
   fit_ceres.fit.weight_decay_candidates = {1, 10};
+  // The head's output, chosen on validation (imagenet_val, 12 categories,
+  // this fit's settings; seeds 1 and 2): Ceres L-BFGS mean MedErr
+  // axis-angle 14.12 (seed 1), 6D 10.49 / 10.80, SVD 10.39 / 10.57 deg;
+  // Adam (seed 1) 14.51, 11.62, 11.42. 6D and SVD fit in the same time
+  // (165 and 155 s idle); SVD is the lower of the two on both seeds.
+  fit_ceres.fit.representation = cost_functions::RotationParam::kSvd;
   fit_ceres.fit.stage1_iterations = scale.stage1_iterations;
   fit_ceres.fit.stage2_iterations = scale.stage2_iterations;
   fit_ceres.fit.log_every = 5;
@@ -203,6 +210,7 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
   fit_adam.out = out + "/heads_adam.h5";
   fit_adam.fit.solver = train::Solver::kAdam;
   fit_adam.fit.hidden = fit_ceres.fit.hidden;
+  fit_adam.fit.representation = fit_ceres.fit.representation;
   fit_adam.fit.log_every = 1;
   fit_adam.fit.seed = demo.seed;
   FinetuneCommandOptions finetune;

@@ -38,9 +38,19 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
              "freezes the heads: only the features train)");
   flags->Add("finetune_momentum", &o.momentum, "sgd: momentum");
   flags->Add("finetune_weight_decay", &o.weight_decay, "L2 weight decay");
+  flags->Add("finetune_refresh_head_statistics", &o.refresh_head_statistics,
+             "Recompute the heads' BatchNorm statistics over the fine-tuning "
+             "split's crops before training and each validation (false: "
+             "keep the fitted heads' statistics, so the trained function is "
+             "the one scored)");
+  flags->Add("finetune_one_standard_error", &o.one_standard_error,
+             "With --finetune_keep_best: an epoch replaces the best so far "
+             "only if its validation MedErr is lower by more than one "
+             "bootstrap standard error of the paired difference");
   flags->Add("finetune_statistics_max_objects", &o.statistics_max_objects,
-             "Training objects per head whose crops give the heads' "
-             "BatchNorm statistics, evenly spaced over the split (0: all)");
+             "With --finetune_refresh_head_statistics: training objects per "
+             "head whose crops give the heads' BatchNorm statistics, evenly "
+             "spaced over the split (0: all)");
   flags->Add("finetune_rescale_heads", &o.rescale_heads,
              "Before training, rescale the heads' BatchNorm inputs to unit "
              "variance (the same function; a step then moves every head "
@@ -74,7 +84,8 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   for (const char* field :
        {"epochs", "batch_size", "optimizer", "learning_rate", "schedule",
         "momentum", "weight_decay", "rescale_heads", "flip", "box_shift",
-        "box_scale", "val_split", "keep_best", "statistics_max_objects"}) {
+        "box_scale", "val_split", "keep_best", "statistics_max_objects",
+        "refresh_head_statistics", "one_standard_error"}) {
     flags->SetsField(std::string("finetune_") + field, field);
   }
 }

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The paper's ablations on the synthetic benchmark (issues 7 and 15,
 # docs/ablation.md), at the demo's defaults (apps/demo_command.cc):
-#   representation  axis-angle vs quaternion
+#   representation  the baseline's vs axis-angle, quaternion, 6D and SVD
 #   feature layer   fc6 vs fc7 vs pool5
 #   loss            MSE then geodesic vs MSE only vs geodesic only
 #   training data   both sets vs the real-like set vs the uniform set
@@ -9,7 +9,7 @@
 #   solver          Ceres L-BFGS vs Adam
 #   test-time aug.  none vs flip fusion
 # Every variant differs from one baseline (the demo's Ceres row: fc6,
-# axis-angle, MSE then geodesic, both training sets with flips, ceres_lbfgs
+# REPRESENTATION, MSE then geodesic, both training sets with flips, ceres_lbfgs
 # with a per-category weight decay chosen on validation, the best validation
 # iterate kept) in one setting and is run with each of SEEDS (head
 # initialisation, mini-batch order, fine-tuning order); the table gives the
@@ -21,6 +21,7 @@
 # the demo's):
 #   POSEREG [build/posereg]  MODEL [data/models/vggm_small.h5]
 #   SEEDS ["1 2 3"]  CLASSES [all]  HIDDEN [256,64]
+#   REPRESENTATION [svd]  the baseline's (fit --representation)
 #   REAL_IMAGES [480]     per class, real-like poses (imagenet_train)
 #   RENDERED_IMAGES [80]  per class, uniform poses (synthetic_train)
 #   VAL_IMAGES [80]       per class, real-like poses (imagenet_val): the
@@ -44,6 +45,7 @@ MODEL="${MODEL:-$ROOT/data/models/vggm_small.h5}"
 SEEDS="${SEEDS:-1 2 3}"
 CLASSES="${CLASSES:-all}"
 HIDDEN="${HIDDEN:-256,64}"
+REPRESENTATION="${REPRESENTATION:-svd}"
 REAL_IMAGES="${REAL_IMAGES:-480}"
 RENDERED_IMAGES="${RENDERED_IMAGES:-80}"
 VAL_IMAGES="${VAL_IMAGES:-80}"
@@ -114,8 +116,9 @@ evaluate() {  # heads cache dir [eval flags...]
   [ -f "$dir/results.json" ] || "$POSEREG" eval --heads="$heads" --cache="$cache" \
     --out="$dir" --quiet "$@" > /dev/null
 }
-CERES=(--solver=ceres_lbfgs --weight_decay="$WEIGHT_DECAY" --stage1_iterations=50
-       --stage2_iterations=150 --log_every=5)
+CERES_SOLVER=(--solver=ceres_lbfgs --weight_decay="$WEIGHT_DECAY"
+              --stage1_iterations=50 --stage2_iterations=150 --log_every=5)
+CERES=("${CERES_SOLVER[@]}" --representation="$REPRESENTATION")
 fit() {  # name seed train_caches layer [fit flags...]
   local name="$1" seed="$2" caches="$3" layer="$4"; shift 4
   local dir="$OUT/runs/$name/seed$seed"
@@ -132,14 +135,19 @@ both() { echo "$OUT/real_$1.h5,$OUT/rend_$1.h5"; }
 for seed in $SEEDS; do
   base="$OUT/runs/baseline/seed$seed"
   fit baseline "$seed" "$(both fc6)" fc6 "${CERES[@]}"
-  for experiment in "representation,axis-angle" "feature layer,fc6" \
+  for experiment in "representation,$REPRESENTATION" "feature layer,fc6" \
       "loss,MSE then geodesic" "training data,both" "fine-tuning,before" \
       "solver,Ceres L-BFGS" "test-time augmentation,none"; do
     record "${experiment%%,*}" "${experiment#*,}" "$seed" "$base/eval"
   done
 
-  fit quaternion "$seed" "$(both fc6)" fc6 "${CERES[@]}" --representation=quaternion
-  record "representation" "quaternion" "$seed" "$OUT/runs/quaternion/seed$seed/eval"
+  for representation in axis_angle quaternion 6d svd; do
+    [ "$representation" = "$REPRESENTATION" ] && continue
+    fit "$representation" "$seed" "$(both fc6)" fc6 "${CERES_SOLVER[@]}" \
+      --representation="$representation"
+    record "representation" "$representation" "$seed" \
+      "$OUT/runs/$representation/seed$seed/eval"
+  done
   for layer in fc7 pool5; do
     fit "$layer" "$seed" "$(both $layer)" "$layer" "${CERES[@]}"
     record "feature layer" "$layer" "$seed" "$OUT/runs/$layer/seed$seed/eval"
@@ -153,7 +161,8 @@ for seed in $SEEDS; do
   record "training data" "real-like only" "$seed" "$OUT/runs/real_only/seed$seed/eval"
   fit rendered_only "$seed" "$OUT/rend_fc6.h5" fc6 "${CERES[@]}"
   record "training data" "uniform only" "$seed" "$OUT/runs/rendered_only/seed$seed/eval"
-  fit adam "$seed" "$(both fc6)" fc6 --solver=adam --log_every=1
+  fit adam "$seed" "$(both fc6)" fc6 --solver=adam --log_every=1 \
+    --representation="$REPRESENTATION"
   record "solver" "Adam" "$seed" "$OUT/runs/adam/seed$seed/eval"
   evaluate "$base/heads.h5" "$OUT/test_fc6_flip.h5" "$base/eval_tta" --tta=flip
   record "test-time augmentation" "flip" "$seed" "$base/eval_tta"
@@ -180,6 +189,6 @@ done
 
 COMMIT="$(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo unknown)"
 /usr/bin/python3 "$ROOT/tools/ablation_table.py" --runs="$RUNS" --commit="$COMMIT" \
-  --settings="classes $CLASSES; $REAL_IMAGES real-like + $RENDERED_IMAGES uniform training, $VAL_IMAGES validation and $FINETUNE_IMAGES fine-tuning images per class; flips; head $HIDDEN; ceres weight decay from $WEIGHT_DECAY on validation; test poses ${TEST_POSES:-real-like sampled}; backgrounds $BACKGROUNDS; model $(basename "$MODEL"); seeds $SEEDS" \
+  --settings="classes $CLASSES; representation $REPRESENTATION; $REAL_IMAGES real-like + $RENDERED_IMAGES uniform training, $VAL_IMAGES validation and $FINETUNE_IMAGES fine-tuning images per class; flips; head $HIDDEN; ceres weight decay from $WEIGHT_DECAY on validation; test poses ${TEST_POSES:-real-like sampled}; backgrounds $BACKGROUNDS; model $(basename "$MODEL"); seeds $SEEDS" \
   --out="$OUT/ablation.md"
 log "done: $OUT/ablation.md"

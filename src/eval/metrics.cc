@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <random>
 #include <sstream>
 #include <unordered_map>
 
@@ -47,6 +48,54 @@ double Median(std::vector<double> values) {
 bool WithinAccuracyThreshold(double error_degrees) {
   return error_degrees <=
          kAccuracyThresholdDegrees + kThresholdToleranceDegrees;
+}
+
+double MeanMedianError(const std::vector<std::vector<double>>& errors_deg) {
+  double sum = 0;
+  int present = 0;
+  for (const std::vector<double>& e : errors_deg) {
+    if (e.empty()) continue;
+    sum += Median(e);
+    ++present;
+  }
+  return present ? sum / present : kNaN;
+}
+
+PairedImprovement PairedMedianErrorImprovement(
+    const std::vector<std::vector<double>>& before,
+    const std::vector<std::vector<double>>& after, int resamples,
+    uint64_t seed) {
+  CHECK_EQ(before.size(), after.size());
+  for (size_t c = 0; c < before.size(); ++c)
+    CHECK_EQ(before[c].size(), after[c].size()) << "category " << c;
+  PairedImprovement out;
+  out.improvement = MeanMedianError(before) - MeanMedianError(after);
+  if (resamples < 2) return out;
+  std::mt19937_64 rng(seed);
+  std::vector<std::vector<double>> draw_before(before.size()),
+      draw_after(after.size());
+  double sum = 0, sum_sq = 0;
+  for (int r = 0; r < resamples; ++r) {
+    for (size_t c = 0; c < before.size(); ++c) {
+      const size_t n = before[c].size();
+      draw_before[c].resize(n);
+      draw_after[c].resize(n);
+      if (n == 0) continue;
+      std::uniform_int_distribution<size_t> pick(0, n - 1);
+      for (size_t k = 0; k < n; ++k) {
+        const size_t i = pick(rng);
+        draw_before[c][k] = before[c][i];
+        draw_after[c][k] = after[c][i];
+      }
+    }
+    const double d = MeanMedianError(draw_before) - MeanMedianError(draw_after);
+    sum += d;
+    sum_sq += d * d;
+  }
+  const double mean = sum / resamples;
+  out.standard_error = std::sqrt(
+      std::max(0.0, (sum_sq - resamples * mean * mean) / (resamples - 1)));
+  return out;
 }
 
 CategoryMetrics ComputeCategoryMetrics(const std::vector<double>& errors_deg) {

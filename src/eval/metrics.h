@@ -15,6 +15,7 @@
 #define POSEREG_SRC_EVAL_METRICS_H_
 
 #include <array>
+#include <cstdint>
 #include <optional>
 #include <string>
 #include <vector>
@@ -78,6 +79,27 @@ struct CategoryMetrics {
 // MedErr and Acc@pi/6 of one category's errors (degrees); count == 0 and
 // NaN values for an empty input.
 CategoryMetrics ComputeCategoryMetrics(const std::vector<double>& errors_deg);
+
+// The mean over categories of their MedErr (degrees), over the categories
+// with errors; NaN when none has.
+double MeanMedianError(const std::vector<std::vector<double>>& errors_deg);
+
+// How much `after` improves on `before`, two sets of errors (degrees) of the
+// same objects in the same order (errors[category][object]):
+//   improvement = MeanMedianError(before) - MeanMedianError(after),
+// and its standard error by the paired bootstrap: `resamples` draws of the
+// objects with replacement within each category (the same draw for both
+// sets), the standard deviation of the draws' improvements. Deterministic for
+// a seed. For model selection by the one-standard-error rule: prefer the
+// simpler model unless the other beats it by more than standard_error.
+struct PairedImprovement {
+  double improvement = 0;
+  double standard_error = 0;
+};
+PairedImprovement PairedMedianErrorImprovement(
+    const std::vector<std::vector<double>>& before,
+    const std::vector<std::vector<double>>& after, int resamples = 500,
+    uint64_t seed = 1);
 
 struct SampleError {
   std::string sample_id;

@@ -172,6 +172,8 @@ nlohmann::json FinetuneOptions::ToJson() const {
       {"feature_lr_scale", feature_lr_scale},
       {"head_lr_scale", head_lr_scale},
       {"statistics_max_objects", statistics_max_objects},
+      {"refresh_head_statistics", refresh_head_statistics},
+      {"one_standard_error", one_standard_error},
       {"momentum", momentum},
       {"weight_decay", weight_decay},
       {"rescale_heads", rescale_heads},
@@ -466,9 +468,12 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     network::Tensor grad(network::Shape{batch, model.output_dim()});
 
     // Mean weighted loss over a set (direct crops), inference mode; with
-    // mederr, also the mean over its categories of their MedErr (degrees).
+    // mederr, also the mean over its categories of their MedErr (degrees),
+    // and with errors_out the errors themselves ([head][object in order]).
     auto evaluate = [&](const std::vector<Sample>& set,
-                        const std::vector<double>& set_weight, double* mederr) {
+                        const std::vector<double>& set_weight, double* mederr,
+                        std::vector<std::vector<double>>* errors_out =
+                            nullptr) {
       model.SetTraining(false);
       double total = 0;
       std::vector<std::vector<double>> errors(num_heads);
@@ -500,15 +505,10 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         }
       }
       if (mederr) {
-        double sum = 0;
-        int present = 0;
-        for (const auto& e : errors) {
-          if (e.empty()) continue;
-          sum += eval::ComputeCategoryMetrics(e).median_error_deg;
-          ++present;
-        }
-        *mederr = present ? sum / present : -1;
+        *mederr = eval::MeanMedianError(errors);
+        if (!std::isfinite(*mederr)) *mederr = -1;
       }
+      if (errors_out) *errors_out = std::move(errors);
       return total / set.size();
     };
     auto evaluate_loss = [&]() {
@@ -525,6 +525,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     // (fresh memory is slow to touch on this machine).
     std::vector<float> head_features;
     auto recompute_head_statistics = [&]() {
+      if (!o.refresh_head_statistics) return;  // fixed: the fit's statistics
       model.SetTraining(false);
       const int64_t feature_dim = heads.feature_dim;
       for (int h = 0; h < num_heads; ++h) {
@@ -574,6 +575,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     std::vector<std::vector<float>> best_weights(all_networks.size());
     double best_val = std::numeric_limits<double>::infinity();
     int best_epoch = -1;
+    // The best epoch's validation errors ([head][object]), for the paired
+    // comparison of one_standard_error (empty: compare MedErr alone).
+    std::vector<std::vector<double>> best_errors;
     auto snapshot = [&](int epoch, double val_mederr) {
       best_val = val_mederr;
       best_epoch = epoch;
@@ -587,11 +591,13 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     bool statistics_current = false;
     // Scores the current weights on the validation objects (the heads'
     // statistics refreshed first, as inference uses them).
-    auto validate_now = [&](FinetuneEpoch* record) {
+    auto validate_now = [&](FinetuneEpoch* record,
+                            std::vector<std::vector<double>>* errors) {
       if (!statistics_current) recompute_head_statistics();
       statistics_current = true;
       double mederr = -1;
-      const double loss = evaluate(val_samples, val_class_weight, &mederr);
+      const double loss =
+          evaluate(val_samples, val_class_weight, &mederr, errors);
       if (record) {
         record->val_loss = loss;
         record->val_mederr_deg = mederr;
@@ -649,6 +655,12 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
             best_weights[i] =
                 file.ReadFloat("/best/" + std::to_string(i), nullptr);
           }
+          best_errors.assign(num_heads, {});
+          for (int h = 0; h < num_heads; ++h) {
+            const std::string name = "/best_val_errors/" + std::to_string(h);
+            if (file.Exists(name))
+              best_errors[h] = file.ReadDouble(name, nullptr);
+          }
         }
         result->resumed = true;
         LOG(INFO) << "finetune: resuming after epoch " << first_epoch
@@ -662,7 +674,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       if (validate) {
         // Epoch 0: the input heads with their own statistics.
         statistics_current = true;
-        snapshot(0, validate_now(nullptr));
+        snapshot(0, validate_now(nullptr, &best_errors));
         statistics_current = false;
       }
       if (o.rescale_heads) {
@@ -752,11 +764,27 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       record.seconds = Seconds(start);
       record.images_per_second = seen / std::max(record.seconds, 1e-9);
       if (validate) {
-        const double mederr = validate_now(&record);
-        if (mederr < best_val) snapshot(epoch + 1, mederr);
+        std::vector<std::vector<double>> errors;
+        const double mederr = validate_now(&record, &errors);
+        bool better = mederr < best_val;
+        std::string margin;
+        if (better && o.one_standard_error && !best_errors.empty()) {
+          const eval::PairedImprovement gain =
+              eval::PairedMedianErrorImprovement(best_errors, errors);
+          better = gain.improvement > gain.standard_error;
+          std::ostringstream text;
+          text << "; " << gain.improvement << " deg better than epoch "
+               << best_epoch << ", one standard error " << gain.standard_error
+               << (better ? "" : ": within it, not kept");
+          margin = text.str();
+        }
+        if (better) {
+          snapshot(epoch + 1, mederr);
+          best_errors = std::move(errors);
+        }
         LOG(INFO) << "finetune: epoch " << epoch + 1 << " validation MedErr "
                   << mederr << " deg (best " << best_val << " at epoch "
-                  << best_epoch << ")";
+                  << best_epoch << margin << ")";
       }
       result->epochs.push_back(record);
       ++epochs_this_run;
@@ -794,6 +822,11 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
             file.Write("/best/" + std::to_string(i),
                        {static_cast<int64_t>(best_weights[i].size())},
                        best_weights[i].data());
+          }
+          for (size_t h = 0; h < best_errors.size(); ++h) {
+            file.Write("/best_val_errors/" + std::to_string(h),
+                       {static_cast<int64_t>(best_errors[h].size())},
+                       best_errors[h].data());
           }
         }
       }

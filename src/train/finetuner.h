@@ -80,8 +80,27 @@ struct FinetuneOptions {
   // variance (src/train/batch_norm_rescale.h: the heads compute the same
   // function, and a step moves every head by a comparable amount).
   bool rescale_heads = true;
-  // The heads' BatchNorm population statistics (recomputed before training,
-  // before each validation and at the end) come from at most this many
+  // true: the heads' BatchNorm population statistics are recomputed over
+  // the fine-tuning split's crops at the current features before training,
+  // before each validation and at the end. That changes the function by
+  // itself: on the demo (SVD heads, validation MedErr 10.39 deg) an epoch
+  // at a learning rate of 1e-12 scored 10.92, the statistics coming from
+  // another mix of images (the fine-tuning set's) than the fit's cache.
+  // false: they stay those the heads were fitted with (rescaled with their
+  // weights), so BatchNorm is a fixed affine map and every epoch scores the
+  // function its steps trained (at a rate of 0 the input comes out); but
+  // they go stale as the features move: at Adam 3e-5 the same demo scored
+  // 11.89 after one epoch against 10.99 refreshed. Default: refreshed.
+  bool refresh_head_statistics = true;
+  // With a validation split and keep_best: an epoch replaces the best so
+  // far only if its validation MedErr is lower by more than one standard
+  // error of the paired difference (eval::PairedMedianErrorImprovement over
+  // the same validation objects), the one-standard-error rule: on 40-80
+  // validation objects per category a MedErr moves by a few tenths of a
+  // degree with the sample alone, and an epoch picked on that noise made
+  // the tiny demo's test error worse. false: the lowest MedErr wins.
+  bool one_standard_error = true;
+  // With refresh_head_statistics, the statistics come from at most this many
   // training objects per head, evenly spaced over the split (0: all). Each
   // recomputation is a forward pass over their crops; 1000 objects (2000
   // crops with flips) estimate a channel's mean to ~2% of its deviation.

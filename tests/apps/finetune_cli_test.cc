@@ -8,6 +8,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -277,14 +278,15 @@ TEST_F(FinetuneRunTest, KeepingEpochZeroWritesTheInputUnchanged) {
   EXPECT_EQ(CountMovedFeatureParameters(o.model, result.model_path), 0);
 }
 
-// The heads' statistics come from at most statistics_max_objects objects
-// per head: a cap above the 24 objects of each class changes nothing; a cap
-// of 2 gives other statistics (and, through the rescale, other weights).
+// Refreshed, the heads' statistics come from at most statistics_max_objects
+// objects per head: a cap above the 24 objects of each class changes nothing; a
+// cap of 2 gives other statistics (and, through the rescale, other weights).
 TEST_F(FinetuneRunTest, StatisticsComeFromAtMostTheCappedObjects) {
   std::string error;
   auto run = [&](const std::string& name, int cap) {
     FinetuneOptions o = Options(dir_ + "/" + name);
     o.epochs = 1;
+    o.refresh_head_statistics = true;
     o.statistics_max_objects = cap;
     FinetuneResult result;
     EXPECT_TRUE(Finetune(o, &result, &error)) << error;
@@ -343,6 +345,35 @@ TEST(FinetuneCliTest, BadOptionsNameTheFlag) {
             1);
   EXPECT_THAT(output, HasSubstr("finetune: --head_lr_scale is 0 and so is "
                                 "feature_lr_scale: nothing would train"));
+}
+
+// By default the heads keep the statistics they were fitted with, so an
+// epoch scores the function its steps trained: at a vanishing rate the
+// validation MedErr after the epoch is the one before it, even with a cap
+// of 2 objects that, refreshed, gives statistics far from the fit's.
+TEST_F(FinetuneRunTest, FixedHeadStatisticsLeaveTheFunctionToTheSteps) {
+  std::string error;
+  auto run = [&](const std::string& name, bool refresh) {
+    FinetuneOptions o = Options(dir_ + "/" + name);
+    o.epochs = 1;
+    o.val_split = "imagenet_train";
+    o.learning_rate = 1e-12;
+    o.statistics_max_objects = 2;
+    o.refresh_head_statistics = refresh;
+    FinetuneResult result;
+    EXPECT_TRUE(Finetune(o, &result, &error)) << error;
+    EXPECT_EQ(result.epochs.size(), 1u);
+    return result;
+  };
+  const FinetuneResult fixed = run("ft_fixed_statistics", false);
+  const FinetuneResult refreshed = run("ft_refreshed_statistics", true);
+  ASSERT_EQ(fixed.epochs.size(), 1u);
+  ASSERT_EQ(refreshed.epochs.size(), 1u);
+  EXPECT_NEAR(fixed.epochs[0].val_mederr_deg, fixed.initial_val_mederr_deg,
+              1e-3);
+  EXPECT_GT(std::abs(refreshed.epochs[0].val_mederr_deg -
+                     refreshed.initial_val_mederr_deg),
+            0.01);
 }
 
 }  // namespace

@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -197,6 +198,62 @@ TEST(CheckPredictionsMatchTest, ReportsEachKindOfMismatch) {
 
   std::vector<PosePrediction> ok = {Pred("b", 1, I), Pred("a", 0, I)};
   EXPECT_FALSE(CheckPredictionsMatch(ok, gt).has_value());
+}
+
+// Errors of `categories` categories with n objects each, uniform in
+// [0, 60) degrees.
+std::vector<std::vector<double>> RandomErrors(int categories, int n,
+                                              std::mt19937_64* rng) {
+  std::uniform_real_distribution<double> error(0, 60);
+  std::vector<std::vector<double>> out(categories);
+  for (auto& c : out) {
+    for (int i = 0; i < n; ++i) c.push_back(error(*rng));
+  }
+  return out;
+}
+
+TEST(PairedImprovementTest, ExactForIdenticalAndUniformlyShiftedErrors) {
+  std::mt19937_64 rng(3);
+  const auto before = RandomErrors(3, 41, &rng);
+  EXPECT_DOUBLE_EQ(
+      MeanMedianError(before),
+      (Median(before[0]) + Median(before[1]) + Median(before[2])) / 3);
+  const PairedImprovement same = PairedMedianErrorImprovement(before, before);
+  EXPECT_EQ(same.improvement, 0.0);
+  EXPECT_EQ(same.standard_error, 0.0);
+  // Every error 2 degrees lower: every draw's medians drop by exactly 2.
+  auto after = before;
+  for (auto& c : after) {
+    for (double& e : c) e -= 2.0;
+  }
+  const PairedImprovement shifted = PairedMedianErrorImprovement(before, after);
+  EXPECT_NEAR(shifted.improvement, 2.0, 1e-12);
+  EXPECT_NEAR(shifted.standard_error, 0.0, 1e-12);
+}
+
+TEST(PairedImprovementTest, StandardErrorShrinksLikeOneOverRootN) {
+  // `after` is `before` plus independent noise: no real improvement, a
+  // standard error that falls by about half when the objects quadruple.
+  std::mt19937_64 rng(4);
+  std::normal_distribution<double> noise(0, 5);
+  auto se_for = [&](int n) {
+    const auto before = RandomErrors(4, n, &rng);
+    auto after = before;
+    for (auto& c : after) {
+      for (double& e : c) e += noise(rng);
+    }
+    const PairedImprovement gain =
+        PairedMedianErrorImprovement(before, after, 400, 7);
+    // Deterministic for a seed.
+    const PairedImprovement again =
+        PairedMedianErrorImprovement(before, after, 400, 7);
+    EXPECT_EQ(gain.standard_error, again.standard_error);
+    EXPECT_GT(gain.standard_error, 0.0);
+    return gain.standard_error;
+  };
+  const double small = se_for(50), large = se_for(800);
+  EXPECT_GT(small / large, 2.5);  // sqrt(16) = 4 in expectation
+  EXPECT_LT(small / large, 6.5);
 }
 
 }  // namespace
