@@ -655,11 +655,15 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
             best_weights[i] =
                 file.ReadFloat("/best/" + std::to_string(i), nullptr);
           }
+          // All heads' errors or none (then MedErr alone decides).
           best_errors.assign(num_heads, {});
-          for (int h = 0; h < num_heads; ++h) {
+          for (int h = 0; h < num_heads && !best_errors.empty(); ++h) {
             const std::string name = "/best_val_errors/" + std::to_string(h);
-            if (file.Exists(name))
+            if (file.Exists(name)) {
               best_errors[h] = file.ReadDouble(name, nullptr);
+            } else {
+              best_errors.clear();
+            }
           }
         }
         result->resumed = true;

@@ -376,5 +376,31 @@ TEST_F(FinetuneRunTest, FixedHeadStatisticsLeaveTheFunctionToTheSteps) {
             0.01);
 }
 
+// With a validation split the best epoch, its weights and its per-object
+// validation errors (for the one-standard-error comparison) are in the
+// checkpoint: an interrupted run resumes to the same kept epoch and heads.
+TEST_F(FinetuneRunTest, ValidatedRunResumesToTheSameKeptEpoch) {
+  std::string error;
+  FinetuneOptions o = Options(dir_ + "/ft_val_straight");
+  o.epochs = 3;
+  o.val_split = "imagenet_train";
+  FinetuneResult straight;
+  ASSERT_TRUE(Finetune(o, &straight, &error)) << error;
+  ASSERT_TRUE(straight.finished);
+  FinetuneOptions first = o;
+  first.out_dir = dir_ + "/ft_val_resumed";
+  first.max_epochs_this_run = 1;
+  FinetuneResult partial, resumed;
+  ASSERT_TRUE(Finetune(first, &partial, &error)) << error;
+  EXPECT_FALSE(partial.finished);
+  first.max_epochs_this_run = 0;
+  ASSERT_TRUE(Finetune(first, &resumed, &error)) << error;
+  ASSERT_TRUE(resumed.finished && resumed.resumed);
+  EXPECT_EQ(resumed.kept_epoch, straight.kept_epoch);
+  EXPECT_EQ(CountDifferentParameters(straight.heads_path, resumed.heads_path),
+            0);
+  EXPECT_EQ(CountDifferentBuffers(straight.heads_path, resumed.heads_path), 0);
+}
+
 }  // namespace
 }  // namespace posereg::train
