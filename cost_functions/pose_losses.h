@@ -217,7 +217,8 @@ void LogResidualAndJacobian(RotationParam param, const double* output,
 // The MSE loss is |e|^2 (gradient 2 e) with e the difference in
 // representation space: pred - Log(R_gt) (axis-angle), pred - s q_gt
 // (quaternion, the nearer sign), pred - (first two columns of R_gt) (6D),
-// pred - R_gt row-major (SVD: the squared chordal distance once projected).
+// pred - R_gt row-major (SVD: |M - R_gt|_F^2, the squared chordal distance
+// when M is a rotation).
 double GeodesicAxisAngleLossAndGradient(const double* pred,
                                         const RotationTarget& target,
                                         double* gradient);
