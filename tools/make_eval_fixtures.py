@@ -14,7 +14,7 @@ Outputs (in --out):
 Conventions (../shared/docs/pascal3d_conventions.md): R = Rz(t) Rx(e - pi/2) Rz(-a),
 error = |Log(R_gt^T R_pred)| = ||log(R_gt^T R_pred)||_F / sqrt(2) in degrees,
 MedErr = numpy.median (mean of the two middle values for even counts),
-Acc@pi/6 = fraction of errors <= 30 degrees. Nothing here uses the C++ code.
+Acc@pi/6 = fraction of errors <= 30 degrees, Acc@pi/18 <= 10 degrees. Nothing here uses the C++ code.
 """
 
 import argparse
@@ -64,11 +64,13 @@ def metrics(errors_by_class):
             "count": int(errs.size),
             "med_err_deg": float(np.median(errs)),
             "acc_pi6": float(np.mean(errs <= 30.0)),
+            "acc_pi18": float(np.mean(errs <= 10.0)),
         }
     return {
         "per_category": per_class,
         "mean_med_err_deg": float(np.mean([per_class[c]["med_err_deg"] for c in CLASSES])),
         "mean_acc_pi6": float(np.mean([per_class[c]["acc_pi6"] for c in CLASSES])),
+        "mean_acc_pi18": float(np.mean([per_class[c]["acc_pi18"] for c in CLASSES])),
     }
 
 
@@ -158,8 +160,9 @@ def main():
     with open(os.path.join(args.out, "expected_metrics.json"), "w") as f:
         json.dump(expected, f, indent=2)
         f.write("\n")
-    n_near = sum(1 for r in rows for x in r[2:] if abs(x - 30.0) < 1e-6)
-    assert n_near == 0, "a sample lies within 1e-6 deg of the 30 degree threshold"
+    n_near = sum(1 for r in rows for x in r[2:]
+                 if min(abs(x - 30.0), abs(x - 10.0)) < 1e-6)
+    assert n_near == 0, "a sample lies within 1e-6 deg of a threshold"
     print("wrote %d samples to %s" % (len(gt), os.path.abspath(args.out)))
 
 

@@ -104,6 +104,7 @@ CategoryMetrics ComputeCategoryMetrics(const std::vector<double>& errors_deg) {
   if (errors_deg.empty()) {
     metrics.median_error_deg = kNaN;
     metrics.accuracy = kNaN;
+    metrics.accuracy_pi18 = kNaN;
     return metrics;
   }
   metrics.median_error_deg = Median(errors_deg);
@@ -111,6 +112,13 @@ CategoryMetrics ComputeCategoryMetrics(const std::vector<double>& errors_deg) {
                                      WithinAccuracyThreshold);
   metrics.accuracy =
       static_cast<double>(correct) / static_cast<double>(errors_deg.size());
+  const auto fine =
+      std::count_if(errors_deg.begin(), errors_deg.end(), [](double error) {
+        return error <=
+               kFineAccuracyThresholdDegrees + kThresholdToleranceDegrees;
+      });
+  metrics.accuracy_pi18 =
+      static_cast<double>(fine) / static_cast<double>(errors_deg.size());
   return metrics;
 }
 
@@ -194,20 +202,23 @@ EvalReport EvaluatePredictions(
     report.samples.push_back(std::move(sample));
   }
 
-  double sum_median = 0, sum_accuracy = 0;
+  double sum_median = 0, sum_accuracy = 0, sum_fine = 0;
   for (int c = 0; c < kNumCategories; ++c) {
     if (errors[c].empty()) continue;
     report.categories[c] = ComputeCategoryMetrics(errors[c]);
     sum_median += report.categories[c]->median_error_deg;
     sum_accuracy += report.categories[c]->accuracy;
+    sum_fine += report.categories[c]->accuracy_pi18;
     ++report.num_categories_present;
   }
   if (report.num_categories_present == 0) {
     report.mean_median_error_deg = kNaN;
     report.mean_accuracy = kNaN;
+    report.mean_accuracy_pi18 = kNaN;
   } else {
     report.mean_median_error_deg = sum_median / report.num_categories_present;
     report.mean_accuracy = sum_accuracy / report.num_categories_present;
+    report.mean_accuracy_pi18 = sum_fine / report.num_categories_present;
   }
   return report;
 }

@@ -27,6 +27,8 @@ namespace posereg::eval {
 constexpr int kNumCategories = 12;
 // Acc@pi/6 threshold.
 constexpr double kAccuracyThresholdDegrees = 30.0;
+// Acc@pi/18, the finer accuracy later work reports beside Acc@pi/6.
+constexpr double kFineAccuracyThresholdDegrees = 10.0;
 // Errors within this distance of a threshold count as equal to it. Whole-
 // degree viewpoints that differ by exactly 30 degrees come out of the
 // floating-point chain (angles -> R -> Log) a few 1e-15 degrees off; without
@@ -74,10 +76,11 @@ struct CategoryMetrics {
   int count = 0;                // samples of this category
   double median_error_deg = 0;  // MedErr
   double accuracy = 0;          // Acc@pi/6, fraction in [0, 1]
+  double accuracy_pi18 = 0;     // Acc@pi/18: error <= 10 degrees
 };
 
-// MedErr and Acc@pi/6 of one category's errors (degrees); count == 0 and
-// NaN values for an empty input.
+// MedErr, Acc@pi/6 and Acc@pi/18 of one category's errors (degrees);
+// count == 0 and NaN values for an empty input.
 CategoryMetrics ComputeCategoryMetrics(const std::vector<double>& errors_deg);
 
 // The mean over categories of their MedErr (degrees), over the categories
@@ -116,6 +119,7 @@ struct EvalReport {
   // Unweighted means over the categories present (NaN when none is).
   double mean_median_error_deg = 0;
   double mean_accuracy = 0;
+  double mean_accuracy_pi18 = 0;
 
   bool AllCategoriesPresent() const {
     return num_categories_present == kNumCategories;

@@ -11,7 +11,22 @@
 namespace posereg::eval {
 namespace {
 
-enum class Metric { kMedErr, kAccuracy };
+enum class Metric { kMedErr, kAccuracy, kAccuracyPi18 };
+constexpr Metric kMetrics[] = {Metric::kMedErr, Metric::kAccuracy,
+                               Metric::kAccuracyPi18};
+
+// The metric's name in the CSV and JSON tables.
+const char* MetricName(Metric metric) {
+  switch (metric) {
+    case Metric::kMedErr:
+      return "MedErr";
+    case Metric::kAccuracy:
+      return "Acc@pi/6";
+    case Metric::kAccuracyPi18:
+      return "Acc@pi/18";
+  }
+  return "?";
+}
 
 std::string Format(double value, int decimals) {
   return util::StrFormat("%.*f", decimals, value);
@@ -20,14 +35,18 @@ std::string Format(double value, int decimals) {
 // The value of one table cell: category c (0..11) or the mean (c == 12);
 // NaN when the category has no samples.
 double Cell(const EvalReport& report, Metric metric, int c) {
-  if (c == kNumCategories) {
-    return metric == Metric::kMedErr ? report.mean_median_error_deg
-                                     : report.mean_accuracy;
-  }
   const auto& category = report.categories[c];
-  if (!category.has_value()) return std::nan("");
-  return metric == Metric::kMedErr ? category->median_error_deg
-                                   : category->accuracy;
+  if (c < kNumCategories && !category.has_value()) return std::nan("");
+  const bool mean = c == kNumCategories;
+  switch (metric) {
+    case Metric::kMedErr:
+      return mean ? report.mean_median_error_deg : category->median_error_deg;
+    case Metric::kAccuracy:
+      return mean ? report.mean_accuracy : category->accuracy;
+    case Metric::kAccuracyPi18:
+      return mean ? report.mean_accuracy_pi18 : category->accuracy_pi18;
+  }
+  return std::nan("");
 }
 
 // Markdown cells may not contain '|'.
@@ -83,6 +102,9 @@ std::string ResultsMarkdown(const std::vector<NamedReport>& runs) {
   out << "\n### Acc@pi/6 (fraction with error <= 30 degrees, higher is "
          "better)\n\n";
   MarkdownTable(runs, Metric::kAccuracy, &out);
+  out << "\n### Acc@pi/18 (fraction with error <= 10 degrees, higher is "
+         "better)\n\n";
+  MarkdownTable(runs, Metric::kAccuracyPi18, &out);
   bool any_partial = false;
   for (const NamedReport& run : runs) {
     any_partial = any_partial || !run.report.AllCategoriesPresent();
@@ -99,10 +121,9 @@ std::string ResultsCsv(const std::vector<NamedReport>& runs) {
   for (const char* name : data::Pascal3dClasses()) columns.push_back(name);
   columns.push_back("mean");
   util::CsvTable table(columns);
-  for (Metric metric : {Metric::kMedErr, Metric::kAccuracy}) {
+  for (Metric metric : kMetrics) {
     for (const NamedReport& run : runs) {
-      std::vector<std::string> fields = {
-          metric == Metric::kMedErr ? "MedErr" : "Acc@pi/6", run.name};
+      std::vector<std::string> fields = {MetricName(metric), run.name};
       for (int c = 0; c <= kNumCategories; ++c) {
         const double value = Cell(run.report, metric, c);
         fields.push_back(std::isnan(value) ? "" : Format(value, 6));
@@ -123,7 +144,7 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
 
   nlohmann::json json_runs = nlohmann::json::array();
   nlohmann::json tables;
-  for (Metric metric : {Metric::kMedErr, Metric::kAccuracy}) {
+  for (Metric metric : kMetrics) {
     nlohmann::json table;
     table["columns"] = columns;
     table["rows"] = nlohmann::json::array();
@@ -134,7 +155,7 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
       }
       table["rows"].push_back({{"run", run.name}, {"values", values}});
     }
-    tables[metric == Metric::kMedErr ? "MedErr" : "Acc@pi/6"] = table;
+    tables[MetricName(metric)] = table;
   }
   for (const NamedReport& run : runs) {
     nlohmann::json entry;
@@ -144,6 +165,7 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
     entry["all_categories_present"] = run.report.AllCategoriesPresent();
     entry["mean_med_err_deg"] = JsonNumber(run.report.mean_median_error_deg);
     entry["mean_acc_pi6"] = JsonNumber(run.report.mean_accuracy);
+    entry["mean_acc_pi18"] = JsonNumber(run.report.mean_accuracy_pi18);
     nlohmann::json per_category;
     for (int c = 0; c < kNumCategories; ++c) {
       const auto& category = run.report.categories[c];
@@ -154,7 +176,8 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
       per_category[data::Pascal3dClasses()[c]] = {
           {"count", category->count},
           {"med_err_deg", category->median_error_deg},
-          {"acc_pi6", category->accuracy}};
+          {"acc_pi6", category->accuracy},
+          {"acc_pi18", category->accuracy_pi18}};
     }
     entry["per_category"] = per_category;
     json_runs.push_back(entry);

@@ -46,6 +46,14 @@ TEST(CategoryMetricsTest, HandComputedAccuracyWithBoundaryAtThirty) {
   EXPECT_DOUBLE_EQ(m.accuracy, 3.0 / 5.0);
 }
 
+TEST(CategoryMetricsTest, HandComputedFineAccuracyWithBoundaryAtTen) {
+  // 10 counts (<=), 10.0001 does not.
+  const CategoryMetrics m =
+      ComputeCategoryMetrics({10.0, 9.0, 10.0001, 90.0, 1.0, 25.0});
+  EXPECT_DOUBLE_EQ(m.accuracy_pi18, 3.0 / 6.0);
+  EXPECT_DOUBLE_EQ(m.accuracy, 5.0 / 6.0);
+}
+
 TEST(CategoryMetricsTest, EvenCount) {
   const CategoryMetrics m = ComputeCategoryMetrics({10.0, 50.0, 20.0, 31.0});
   EXPECT_EQ(m.count, 4);

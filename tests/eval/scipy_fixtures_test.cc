@@ -83,11 +83,16 @@ TEST_P(ScipyFixturesTest, AgreesWithScipyToMicroDegrees) {
     EXPECT_NEAR(report.categories[c]->accuracy, cat["acc_pi6"].get<double>(),
                 1e-12)
         << data::Pascal3dClasses()[c];
+    EXPECT_NEAR(report.categories[c]->accuracy_pi18,
+                cat["acc_pi18"].get<double>(), 1e-12)
+        << data::Pascal3dClasses()[c];
   }
   EXPECT_NEAR(report.mean_median_error_deg,
               expected["mean_med_err_deg"].get<double>(), 1e-6);
   EXPECT_NEAR(report.mean_accuracy, expected["mean_acc_pi6"].get<double>(),
               1e-12);
+  EXPECT_NEAR(report.mean_accuracy_pi18,
+              expected["mean_acc_pi18"].get<double>(), 1e-12);
 }
 
 INSTANTIATE_TEST_SUITE_P(BothForms, ScipyFixturesTest,

@@ -26,6 +26,7 @@ EvalReport MakeReport(const std::vector<int>& present, double med_base,
     m.count = 3 + c;
     m.median_error_deg = med_base + c;
     m.accuracy = acc;
+    m.accuracy_pi18 = acc / 2;
     report.categories[c] = m;
     sum_med += m.median_error_deg;
     sum_acc += m.accuracy;
@@ -33,6 +34,7 @@ EvalReport MakeReport(const std::vector<int>& present, double med_base,
   }
   report.mean_median_error_deg = sum_med / present.size();
   report.mean_accuracy = sum_acc / present.size();
+  report.mean_accuracy_pi18 = report.mean_accuracy / 2;
   return report;
 }
 
@@ -61,6 +63,7 @@ TEST(TablesTest, MarkdownHasOneRowPerRunAndThirteenValueColumns) {
   const std::string md = ResultsMarkdown(runs);
   EXPECT_THAT(md, HasSubstr("### MedErr (degrees"));
   EXPECT_THAT(md, HasSubstr("### Acc@pi/6"));
+  EXPECT_THAT(md, HasSubstr("### Acc@pi/18 (fraction with error <= 10"));
   EXPECT_THAT(md,
               HasSubstr("| run | aero | bike | boat | bottle | bus | car | "
                         "chair | table | mbike | sofa | train | tv | mean |"));
@@ -83,12 +86,12 @@ TEST(TablesTest, AbsentCategoriesAreDashesAndTheMeanIsMarked) {
   EXPECT_THAT(md, HasSubstr("mean over the categories present only"));
 }
 
-TEST(TablesTest, CsvHoldsBothTables) {
+TEST(TablesTest, CsvHoldsTheThreeTables) {
   const std::vector<NamedReport> runs = {
       {"a,b", MakeReport({0, 1}, 10.0, 0.25)},
       {"c", MakeReport(AllCategories(), 5.0, 1.0)}};
   const std::vector<std::string> lines = Lines(ResultsCsv(runs));
-  ASSERT_EQ(lines.size(), 5u);
+  ASSERT_EQ(lines.size(), 7u);
   EXPECT_EQ(lines[0],
             "metric,run,aeroplane,bicycle,boat,bottle,bus,car,chair,"
             "diningtable,motorbike,sofa,train,tvmonitor,mean");
@@ -97,6 +100,8 @@ TEST(TablesTest, CsvHoldsBothTables) {
   EXPECT_THAT(lines[2], testing::EndsWith(",16.000000,10.500000"));
   EXPECT_EQ(lines[3], "Acc@pi/6,\"a,b\",0.250000,0.250000,,,,,,,,,,,0.250000");
   EXPECT_THAT(lines[4], testing::StartsWith("Acc@pi/6,c,1.000000"));
+  EXPECT_EQ(lines[5], "Acc@pi/18,\"a,b\",0.125000,0.125000,,,,,,,,,,,0.125000");
+  EXPECT_THAT(lines[6], testing::StartsWith("Acc@pi/18,c,0.500000"));
 }
 
 TEST(TablesTest, JsonRoundTrips) {
@@ -123,6 +128,10 @@ TEST(TablesTest, JsonRoundTrips) {
   EXPECT_DOUBLE_EQ(med["rows"][0]["values"][12].get<double>(), 11.0);
   EXPECT_DOUBLE_EQ(
       j["tables"]["Acc@pi/6"]["rows"][0]["values"][4].get<double>(), 0.5);
+  EXPECT_DOUBLE_EQ(
+      j["tables"]["Acc@pi/18"]["rows"][0]["values"][4].get<double>(), 0.25);
+  EXPECT_DOUBLE_EQ(run["mean_acc_pi18"].get<double>(), 0.25);
+  EXPECT_DOUBLE_EQ(run["per_category"]["bus"]["acc_pi18"].get<double>(), 0.25);
 }
 
 TEST(PlotTest, BarsHaveTheRunColoursAndHeightsFollowTheValues) {
