@@ -162,6 +162,23 @@ TEST_F(FinetuneRunTest, LowersTheTrainingLossAndResumesExactly) {
   EXPECT_EQ(a.options, b.options);
 }
 
+// Runs `o` into out_dir stopped after one epoch, then resumed to the end;
+// the resumed run's result (checked: the first stopped unfinished, the
+// second finished from the checkpoint).
+FinetuneResult InterruptAndResume(FinetuneOptions o,
+                                  const std::string& out_dir) {
+  std::string error;
+  o.out_dir = out_dir;
+  o.max_epochs_this_run = 1;
+  FinetuneResult partial, resumed;
+  EXPECT_TRUE(Finetune(o, &partial, &error)) << error;
+  EXPECT_FALSE(partial.finished);
+  o.max_epochs_this_run = 0;
+  EXPECT_TRUE(Finetune(o, &resumed, &error)) << error;
+  EXPECT_TRUE(resumed.finished && resumed.resumed);
+  return resumed;
+}
+
 // Box jitter re-cuts every training crop each epoch: the heads differ from
 // those of the same run without it, and an interrupted run still resumes
 // to the same weights (the draws depend on seed and epoch only).
@@ -181,14 +198,8 @@ TEST_F(FinetuneRunTest, BoxJitterChangesTheCropsAndResumesExactly) {
   EXPECT_GT(
       CountDifferentParameters(unjittered.heads_path, straight.heads_path), 0);
 
-  FinetuneOptions first = o;
-  first.out_dir = dir_ + "/ft_jitter_resumed";
-  first.max_epochs_this_run = 1;
-  FinetuneResult partial, resumed;
-  ASSERT_TRUE(Finetune(first, &partial, &error)) << error;
-  EXPECT_FALSE(partial.finished);
-  first.max_epochs_this_run = 0;
-  ASSERT_TRUE(Finetune(first, &resumed, &error)) << error;
+  const FinetuneResult resumed =
+      InterruptAndResume(o, dir_ + "/ft_jitter_resumed");
   ASSERT_TRUE(resumed.finished && resumed.resumed);
   EXPECT_EQ(resumed.final_loss, straight.final_loss);
   EXPECT_EQ(CountDifferentParameters(straight.heads_path, resumed.heads_path),
@@ -387,14 +398,8 @@ TEST_F(FinetuneRunTest, ValidatedRunResumesToTheSameKeptEpoch) {
   FinetuneResult straight;
   ASSERT_TRUE(Finetune(o, &straight, &error)) << error;
   ASSERT_TRUE(straight.finished);
-  FinetuneOptions first = o;
-  first.out_dir = dir_ + "/ft_val_resumed";
-  first.max_epochs_this_run = 1;
-  FinetuneResult partial, resumed;
-  ASSERT_TRUE(Finetune(first, &partial, &error)) << error;
-  EXPECT_FALSE(partial.finished);
-  first.max_epochs_this_run = 0;
-  ASSERT_TRUE(Finetune(first, &resumed, &error)) << error;
+  const FinetuneResult resumed =
+      InterruptAndResume(o, dir_ + "/ft_val_resumed");
   ASSERT_TRUE(resumed.finished && resumed.resumed);
   EXPECT_EQ(resumed.kept_epoch, straight.kept_epoch);
   EXPECT_EQ(CountDifferentParameters(straight.heads_path, resumed.heads_path),
