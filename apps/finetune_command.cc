@@ -51,6 +51,11 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
              "With --finetune_refresh_head_statistics: training objects per "
              "head whose crops give the heads' BatchNorm statistics, evenly "
              "spaced over the split (0: all)");
+  flags->Add("finetune_statistics_split", &o.statistics_split,
+             "With --finetune_refresh_head_statistics: the split expression "
+             "(objects among --split's) whose crops give the heads' "
+             "BatchNorm statistics, e.g. the fit's cache's splits (empty: "
+             "all of --split)");
   flags->Add("finetune_rescale_heads", &o.rescale_heads,
              "Before training, rescale the heads' BatchNorm inputs to unit "
              "variance (the same function; a step then moves every head "
@@ -85,7 +90,7 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
        {"epochs", "batch_size", "optimizer", "learning_rate", "schedule",
         "momentum", "weight_decay", "rescale_heads", "flip", "box_shift",
         "box_scale", "val_split", "keep_best", "statistics_max_objects",
-        "refresh_head_statistics", "one_standard_error"}) {
+        "statistics_split", "refresh_head_statistics", "one_standard_error"}) {
     flags->SetsField(std::string("finetune_") + field, field);
   }
 }

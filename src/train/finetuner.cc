@@ -11,6 +11,7 @@
 #include <memory>
 #include <numeric>
 #include <random>
+#include <set>
 #include <sstream>
 
 #include "network/model_file.h"
@@ -43,6 +44,9 @@ struct Sample {
   cv::Mat crop[2];
   Eigen::Matrix3d rotation[2];
   int head = 0;  // index into the model's heads
+  // One of the objects whose crops give the heads' BatchNorm statistics
+  // (FinetuneOptions::statistics_split).
+  bool for_statistics = true;
 };
 
 // The options' fingerprint (src/util/options_fingerprint.h) and the number
@@ -172,6 +176,7 @@ nlohmann::json FinetuneOptions::ToJson() const {
       {"feature_lr_scale", feature_lr_scale},
       {"head_lr_scale", head_lr_scale},
       {"statistics_max_objects", statistics_max_objects},
+      {"statistics_split", statistics_split},
       {"refresh_head_statistics", refresh_head_statistics},
       {"one_standard_error", one_standard_error},
       {"momentum", momentum},
@@ -311,24 +316,67 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     sampling.crop.output_size = side;
     sampling.crop.context_padding = o.context_padding;
     features::ObjectSampler sampler(sampling, nullptr);
-    // The objects of a split expression (empty: the filter's splits) and
-    // their two crops, made as `posereg cache --augment=flip` makes them.
-    auto load_samples = [&](const std::string& split, const std::string& what,
-                            std::vector<Sample>* out, int64_t* skipped) {
+    // The objects of a split expression (empty: the filter's splits).
+    auto list_objects = [&](const std::string& split,
+                            std::vector<data::ObjectSample>* objects) {
       data::SampleFilter filter;
       data::SampleFilterByName(o.filter, &filter);
       if (!split.empty()) filter.splits = {split};
       for (const auto& [class_id, h] : head_of_class)
         filter.class_ids.push_back(class_id);
-      std::vector<data::ObjectSample> objects;
-      if (!data::ListSamples(dataset, filter, &objects, error, nullptr,
+      if (!data::ListSamples(dataset, filter, objects, error, nullptr,
                              /*drop_missing_splits=*/split.empty())) {
         *error = o.dataset + ": " + *error;
         return false;
       }
+      return true;
+    };
+    // An object's identity across split expressions.
+    auto object_key = [](const data::ObjectSample& object) {
+      return object.image_path + "#" + std::to_string(object.object_index);
+    };
+    // The statistics split's objects (empty: every training object).
+    std::set<std::string> statistics_keys;
+    if (!o.statistics_split.empty()) {
+      std::vector<data::ObjectSample> objects;
+      if (!list_objects(o.statistics_split, &objects)) return false;
+      for (const auto& object : objects)
+        statistics_keys.insert(object_key(object));
+      if (statistics_keys.empty()) {
+        *error = o.dataset + ": statistics_split=" + o.statistics_split +
+                 ": no objects of the heads' classes";
+        return false;
+      }
+    }
+    // The objects of a split expression and their two crops, made as
+    // `posereg cache --augment=flip` makes them; with `mark_statistics`,
+    // Sample::for_statistics says whether the object is one of
+    // statistics_keys (all of which must be among them).
+    auto load_samples = [&](const std::string& split, const std::string& what,
+                            bool mark_statistics, std::vector<Sample>* out,
+                            int64_t* skipped) {
+      std::vector<data::ObjectSample> objects;
+      if (!list_objects(split, &objects)) return false;
       if (o.max_objects > 0 &&
           static_cast<int>(objects.size()) > o.max_objects) {
         objects.resize(o.max_objects);
+      }
+      std::vector<bool> for_statistics(objects.size(), true);
+      if (mark_statistics && !statistics_keys.empty()) {
+        size_t found = 0;
+        for (size_t i = 0; i < objects.size(); ++i) {
+          for_statistics[i] = statistics_keys.count(object_key(objects[i])) > 0;
+          found += for_statistics[i];
+        }
+        if (found < statistics_keys.size() && o.max_objects == 0) {
+          *error = o.dataset + ": statistics_split=" + o.statistics_split +
+                   ": " + std::to_string(statistics_keys.size() - found) +
+                   " of its " + std::to_string(statistics_keys.size()) +
+                   " objects are not in the training split (" +
+                   (split.empty() ? o.filter + " filter's splits" : split) +
+                   ")";
+          return false;
+        }
       }
       out->reserve(objects.size());
       util::Progress progress("finetune: cropping " + what,
@@ -342,6 +390,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         }
         Sample s;
         s.head = head_of_class.at(objects[i].class_id);
+        s.for_statistics = for_statistics[i];
         for (int k = 0; k < 2; ++k) {
           sampler.Render(k, &s.crop[k]);
           s.rotation[k] = sampler.label(k).rotation;
@@ -352,8 +401,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       return true;
     };
     std::vector<Sample> samples;
-    if (!load_samples(o.split, "training objects", &samples,
-                      &result->skipped)) {
+    if (!load_samples(o.split, "training objects", /*mark_statistics=*/true,
+                      &samples, &result->skipped)) {
       return false;
     }
     if (samples.size() < 2) {
@@ -364,7 +413,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     std::vector<Sample> val_samples;
     if (!o.val_split.empty()) {
       int64_t val_skipped = 0;
-      if (!load_samples(o.val_split, "validation objects", &val_samples,
+      if (!load_samples(o.val_split, "validation objects",
+                        /*mark_statistics=*/false, &val_samples,
                         &val_skipped)) {
         return false;
       }
@@ -531,7 +581,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       for (int h = 0; h < num_heads; ++h) {
         std::vector<int> objects;
         for (int i = 0; i < static_cast<int>(samples.size()); ++i) {
-          if (samples[i].head == h) objects.push_back(i);
+          if (samples[i].head == h && samples[i].for_statistics)
+            objects.push_back(i);
         }
         // At most statistics_max_objects of them, evenly spaced over the
         // set (the split's parts in order): each recomputation is a

@@ -105,6 +105,13 @@ struct FinetuneOptions {
   // recomputation is a forward pass over their crops; 1000 objects (2000
   // crops with flips) estimate a channel's mean to ~2% of its deviation.
   int statistics_max_objects = 1000;
+  // With refresh_head_statistics: a split expression whose objects (all of
+  // them among the training split's) give the heads' statistics; empty: the
+  // whole training split. The fit's own cache (e.g.
+  // imagenet_train+synthetic_train) reproduces the statistics the heads were
+  // fitted with, so that recomputing them at unchanged weights leaves the
+  // function as fitted, while the steps still see every training object.
+  std::string statistics_split;
   bool flip = true;
   // Box jitter of the training crops, drawn anew every epoch as pretraining
   // jitters its boxes: each crop is re-cut from itself around a centre

@@ -55,6 +55,13 @@ class FinetuneRunTest : public ::testing::Test {
                          "/data --classes=car,chair --images_per_class=24 "
                          "--size=96 --split=train --seed=5 --quiet"),
               0);
+    // More training objects that only fine-tuning sees (as the demo's
+    // finetune_train).
+    ASSERT_EQ(RunPosereg("render --out=" + dir_ +
+                         "/data --classes=car,chair --images_per_class=12 "
+                         "--size=96 --split=train --source=finetune --seed=6 "
+                         "--quiet"),
+              0);
     ASSERT_TRUE(test_util::SaveRandomModel(dir_ + "/model.h5", 9, &error))
         << error;
     ASSERT_EQ(
@@ -385,6 +392,57 @@ TEST_F(FinetuneRunTest, FixedHeadStatisticsLeaveTheFunctionToTheSteps) {
   EXPECT_GT(std::abs(refreshed.epochs[0].val_mederr_deg -
                      refreshed.initial_val_mederr_deg),
             0.01);
+}
+
+// Statistics from the fit's own objects (statistics_split) reproduce the
+// fitted ones while the steps see more objects: at a vanishing rate the
+// validation MedErr after an epoch over imagenet_train + finetune_train is
+// the one before it; statistics over all of those objects move it.
+TEST_F(FinetuneRunTest, StatisticsFromTheFitsObjectsKeepTheFittedFunction) {
+  // Heads whose statistics are those of every row of the cache (the
+  // suite's heads hold some rows out for validation).
+  const std::string heads = dir_ + "/heads_no_holdout.h5";
+  ASSERT_EQ(RunPosereg("fit --cache=" + dir_ +
+                       "/train.h5 --hidden=32,16 --stage1_iterations=20 "
+                       "--stage2_iterations=20 --holdout_fraction=0 --out=" +
+                       heads + " --quiet"),
+            0);
+  std::string error;
+  auto run = [&](const std::string& name, const std::string& statistics) {
+    FinetuneOptions o = Options(dir_ + "/" + name);
+    o.heads = heads;
+    o.split = "imagenet_train+finetune_train";
+    o.statistics_split = statistics;
+    o.statistics_max_objects = 0;
+    o.epochs = 1;
+    o.val_split = "imagenet_train";
+    o.learning_rate = 1e-12;
+    FinetuneResult result;
+    EXPECT_TRUE(Finetune(o, &result, &error)) << error;
+    EXPECT_EQ(result.epochs.size(), 1u);
+    return result;
+  };
+  const FinetuneResult fits = run("ft_statistics_of_fit", "imagenet_train");
+  const FinetuneResult all = run("ft_statistics_of_all", "");
+  ASSERT_EQ(fits.epochs.size(), 1u);
+  ASSERT_EQ(all.epochs.size(), 1u);
+  EXPECT_NEAR(fits.epochs[0].val_mederr_deg, fits.initial_val_mederr_deg, 1e-3);
+  EXPECT_GT(std::abs(all.epochs[0].val_mederr_deg - all.initial_val_mederr_deg),
+            0.01);
+}
+
+// A statistics split must be part of the training split; the message says
+// how many of its objects are not.
+TEST_F(FinetuneRunTest, StatisticsSplitOutsideTheTrainingSplitIsRefused) {
+  FinetuneOptions o = Options(dir_ + "/ft_statistics_outside");
+  o.statistics_split = "imagenet_train+finetune_train";
+  FinetuneResult result;
+  std::string error;
+  EXPECT_FALSE(Finetune(o, &result, &error));
+  EXPECT_NE(error.find("statistics_split=imagenet_train+finetune_train: 24 "
+                       "of its 72 objects are not in the training split"),
+            std::string::npos)
+      << error;
 }
 
 // With a validation split the best epoch, its weights and its per-object
