@@ -28,6 +28,10 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
              "Mini-batch size (each batch is one category)");
   flags->Add("finetune_optimizer", &o.optimizer, "sgd | adam");
   flags->Add("finetune_learning_rate", &o.learning_rate, "Base learning rate");
+  flags->Add("finetune_loss", &o.loss,
+             "Training loss: geodesic (the paper's) or "
+             "log:<robust>[:<scale>] as fit's --loss, e.g. log:cauchy:0.3 "
+             "(errors far above the scale weigh less)");
   flags->Add("finetune_schedule", &o.schedule,
              "constant | inverse (lr/(1+epoch)) | step:<n>:<gamma>");
   flags->Add("feature_lr_scale", &o.feature_lr_scale,
@@ -87,10 +91,11 @@ void FinetuneCommandOptions::AddFlags(FlagTable* flags) {
   // demo pass fit's and finetune's flags side by side).
   flags->SetsField("classes", "class_ids");
   for (const char* field :
-       {"epochs", "batch_size", "optimizer", "learning_rate", "schedule",
-        "momentum", "weight_decay", "rescale_heads", "flip", "box_shift",
-        "box_scale", "val_split", "keep_best", "statistics_max_objects",
-        "statistics_split", "refresh_head_statistics", "one_standard_error"}) {
+       {"epochs", "batch_size", "optimizer", "learning_rate", "loss",
+        "schedule", "momentum", "weight_decay", "rescale_heads", "flip",
+        "box_shift", "box_scale", "val_split", "keep_best",
+        "statistics_max_objects", "statistics_split", "refresh_head_statistics",
+        "one_standard_error"}) {
     flags->SetsField(std::string("finetune_") + field, field);
   }
 }

@@ -122,11 +122,12 @@ void JitterCrop(const cv::Mat& crop, const std::array<double, 3>& u,
 }  // namespace
 
 template <typename T>
-double WeightedGeodesicLoss(RotationParam param,
-                            const network::TensorT<T>& poses,
-                            const std::vector<RotationTarget>& targets,
-                            const std::vector<double>& weights,
-                            network::TensorT<T>* grad_poses) {
+double WeightedHeadLoss(RotationParam param,
+                        const cost_functions::HeadLoss& loss,
+                        const network::TensorT<T>& poses,
+                        const std::vector<RotationTarget>& targets,
+                        const std::vector<double>& weights,
+                        network::TensorT<T>* grad_poses) {
   const int n = poses.dim(0);
   const int m = cost_functions::NumOutputs(param);
   CHECK_EQ(poses.dim(1), m);
@@ -136,9 +137,9 @@ double WeightedGeodesicLoss(RotationParam param,
   for (int i = 0; i < n; ++i) {
     double o[cost_functions::kMaxOutputs], g[cost_functions::kMaxOutputs];
     for (int j = 0; j < m; ++j) o[j] = poses.data()[i * m + j];
-    const double loss = cost_functions::PoseLossAndGradient(
-        param, cost_functions::PoseLoss::kGeodesic, o, targets[i], g);
-    total += weights[i] * loss;
+    const double sample_loss = cost_functions::HeadSampleLoss(
+        param, loss, o, targets[i], grad_poses ? g : nullptr);
+    total += weights[i] * sample_loss;
     if (grad_poses) {
       for (int j = 0; j < m; ++j)
         grad_poses->data()[i * m + j] = static_cast<T>(weights[i] * g[j] / n);
@@ -147,16 +148,18 @@ double WeightedGeodesicLoss(RotationParam param,
   return total / n;
 }
 
-template double WeightedGeodesicLoss<float>(RotationParam,
-                                            const network::TensorT<float>&,
-                                            const std::vector<RotationTarget>&,
-                                            const std::vector<double>&,
-                                            network::TensorT<float>*);
-template double WeightedGeodesicLoss<double>(RotationParam,
-                                             const network::TensorT<double>&,
-                                             const std::vector<RotationTarget>&,
-                                             const std::vector<double>&,
-                                             network::TensorT<double>*);
+template double WeightedHeadLoss<float>(RotationParam,
+                                        const cost_functions::HeadLoss&,
+                                        const network::TensorT<float>&,
+                                        const std::vector<RotationTarget>&,
+                                        const std::vector<double>&,
+                                        network::TensorT<float>*);
+template double WeightedHeadLoss<double>(RotationParam,
+                                         const cost_functions::HeadLoss&,
+                                         const network::TensorT<double>&,
+                                         const std::vector<RotationTarget>&,
+                                         const std::vector<double>&,
+                                         network::TensorT<double>*);
 
 nlohmann::json FinetuneOptions::ToJson() const {
   return {
@@ -172,6 +175,7 @@ nlohmann::json FinetuneOptions::ToJson() const {
       {"batch_size", batch_size},
       {"optimizer", optimizer},
       {"learning_rate", learning_rate},
+      {"loss", loss},
       {"schedule", schedule},
       {"feature_lr_scale", feature_lr_scale},
       {"head_lr_scale", head_lr_scale},
@@ -225,6 +229,14 @@ util::OptionError FinetuneOptions::Check() const {
                  ": unknown value '" + optimizer + "' (sgd, adam)"};
   }
   if (!(learning_rate > 0)) return Error{"learning_rate", " must be positive"};
+  cost_functions::HeadLoss parsed_loss;
+  std::string loss_error;
+  if (!cost_functions::HeadLoss::Parse(loss, &parsed_loss, &loss_error))
+    return Error{"loss", ": " + loss_error};
+  if (parsed_loss.kind == cost_functions::HeadLoss::Kind::kMse)
+    return Error{"loss",
+                 ": mse is a warm start for fit, not a fine-tuning "
+                 "loss (geodesic or log:<robust>[:<scale>])"};
   if (!(feature_lr_scale >= 0))
     return Error{"feature_lr_scale", " must be >= 0"};
   if (!(head_lr_scale >= 0)) return Error{"head_lr_scale", " must be >= 0"};
@@ -258,6 +270,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
   if (!util::OptionsValid(o.Check(), error)) return false;
   try {
     // Heads and the feature network cut at the heads' layer.
+    // Check() has parsed it; the reported losses are geodesic.
+    cost_functions::HeadLoss training_loss, geodesic;
+    cost_functions::HeadLoss::Parse(o.loss, &training_loss, error);
     HeadSet heads = LoadHeads(o.heads);
     network::ModelMetadata metadata;
     std::unique_ptr<network::Network> features =
@@ -543,8 +558,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         const network::Tensor view =
             images.ViewAs(network::Shape{rows, 3, side, side});
         const network::Tensor& poses = model.Forward(view, class_ids.data());
-        total += rows * WeightedGeodesicLoss<float>(heads.representation, poses,
-                                                    targets, weights, nullptr);
+        total +=
+            rows * WeightedHeadLoss<float>(heads.representation, geodesic,
+                                           poses, targets, weights, nullptr);
         if (!mederr) continue;
         for (int r = 0; r < rows; ++r) {
           double out[cost_functions::kMaxOutputs];
@@ -795,8 +811,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         const network::Tensor& poses = model.Forward(view, class_ids.data());
         network::Tensor grad_view =
             grad.ViewAs(network::Shape{rows, model.output_dim()});
-        const double loss = WeightedGeodesicLoss<float>(
-            heads.representation, poses, targets, weights, &grad_view);
+        const double loss =
+            WeightedHeadLoss<float>(heads.representation, training_loss, poses,
+                                    targets, weights, &grad_view);
         if (!std::isfinite(loss)) {
           *error = "finetune: the training loss became " +
                    std::to_string(loss) + " in epoch " +

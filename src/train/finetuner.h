@@ -7,7 +7,8 @@
 // weighted inversely to the number of samples of each category:
 //   L = 1/B sum_i w_{c_i} d(R_i, R(o_i)),   w_c = N / (C N_c),
 // N samples, C categories present, N_c samples of category c, so the mean
-// weight over the training set is 1 and every category counts equally.
+// weight over the training set is 1 and every category counts equally;
+// FinetuneOptions::loss may replace d by a robust function of the angle.
 //
 // BatchNorm in the heads runs in inference mode on population statistics
 // ("frozen BN"), recomputed from the training crops' features at the start of
@@ -46,6 +47,7 @@
 #include <string>
 #include <vector>
 
+#include "cost_functions/head_objective.h"
 #include "cost_functions/pose_losses.h"
 #include "network/pose_model.h"
 #include "src/util/option_error.h"
@@ -66,6 +68,12 @@ struct FinetuneOptions {
   int batch_size = 32;
   std::string optimizer = "sgd";  // sgd | adam
   double learning_rate = 1e-4;
+  // The training loss, as fit's --loss (cost_functions::HeadLoss::Parse):
+  // "geodesic" (the paper's, weighted as above) or "log:<robust>[:<scale>]",
+  // e.g. "log:cauchy:0.3", which weighs errors well above the scale (e.g.
+  // the front/back confusions of symmetric objects) less than the geodesic
+  // does. The reported losses (initial, final, validation) are geodesic.
+  std::string loss = "geodesic";
   // LearningRateSchedule over epochs; the paper's 1/(1 + epoch) by default.
   std::string schedule = "inverse";
   // Feature-network learning rate = learning_rate * feature_lr_scale;
@@ -147,7 +155,7 @@ struct FinetuneOptions {
 struct FinetuneEpoch {
   int epoch = 0;  // 1-based
   double learning_rate = 0;
-  double train_loss = 0;  // weighted geodesic loss, radians
+  double train_loss = 0;  // the weighted training loss (FinetuneOptions::loss)
   double seconds = 0;
   double images_per_second = 0;
   // With a validation split: its weighted loss (radians) and the mean over
@@ -182,13 +190,16 @@ bool Finetune(const FinetuneOptions& options, FinetuneResult* result,
               std::string* error);
 
 // The weighted loss of one batch and its gradient with respect to the
-// model's pose outputs: targets[i], weights[i] for sample i, loss kind the
-// paper's geodesic distance. Writes grad_poses [N, outputs] and returns
-//   1/N sum_i weights[i] d(R_i, R(o_i)).
+// model's pose outputs: targets[i], weights[i] for sample i, `loss` a
+// per-sample loss of cost_functions::HeadSampleLoss (the paper's geodesic
+// distance, or a robust function of the Log residual). Writes grad_poses
+// [N, outputs] when not null and returns
+//   1/N sum_i weights[i] loss(o_i, R_i).
 // (Exposed for the gradient check through the whole network.)
 template <typename T>
-double WeightedGeodesicLoss(
-    cost_functions::RotationParam param, const network::TensorT<T>& poses,
+double WeightedHeadLoss(
+    cost_functions::RotationParam param, const cost_functions::HeadLoss& loss,
+    const network::TensorT<T>& poses,
     const std::vector<cost_functions::RotationTarget>& targets,
     const std::vector<double>& weights, network::TensorT<T>* grad_poses);
 
