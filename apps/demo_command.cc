@@ -224,6 +224,11 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
   // validation MedErr went 15.02, 14.16, 14.02, 14.13 over 4 epochs (the
   // validation loss fell every epoch): 3 epochs, the best one kept.
   finetune.finetune.split = "imagenet_train+synthetic_train+finetune_train";
+  // The heads' BatchNorm statistics from the fit's cache's objects: at
+  // unchanged weights they are the fitted ones (an epoch at lr 1e-12 scores
+  // the fitted 10.39 deg; over the whole split's mix 10.92), so each epoch
+  // is scored with the function its steps trained from (docs/fitting.md).
+  finetune.finetune.statistics_split = "imagenet_train+synthetic_train";
   finetune.finetune.model = model;
   finetune.finetune.heads = out + "/heads.h5";
   finetune.finetune.out_dir = out + "/finetuned";

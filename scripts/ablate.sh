@@ -180,6 +180,7 @@ for seed in $SEEDS; do
       --model="$MODEL" --heads="$base/heads.h5" --out="$ft" \
       --finetune_epochs="$FINETUNE_EPOCHS" --finetune_optimizer=adam \
       --finetune_learning_rate=3e-5 --finetune_val_split=imagenet_val \
+      --finetune_statistics_split=imagenet_train+synthetic_train \
       --seed="$seed" --quiet > "$ft.log"
   fi
   cache "runs/finetuned/seed$seed/test_fc6.h5" "$ft/model.h5" fc6 pascal_val none vk
