@@ -128,9 +128,12 @@ int RunFinetune(int argc, char** argv) {
   }
   if (!ok) return Fail(error);
   const bool validated = result.num_val_samples > 0;
+  // The training loss is --finetune_loss's (radians for the geodesic);
+  // the validation loss is always the geodesic.
   std::printf(
-      "| epoch | learning rate | train loss (rad) | val loss (rad) | val "
-      "MedErr (deg) | images/s | seconds |\n");
+      "| epoch | learning rate | train loss (%s) | val loss (geodesic, rad) "
+      "| val MedErr (deg) | images/s | seconds |\n",
+      o.loss == "geodesic" ? "geodesic, rad" : o.loss.c_str());
   std::printf("|---:|---:|---:|---:|---:|---:|---:|\n");
   if (validated && !result.resumed) {
     std::printf("| 0 | - | - | %.4f | %.2f | - | - |\n",

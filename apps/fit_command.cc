@@ -46,7 +46,9 @@ void AddRepresentationFlag(FlagTable* flags, train::FitOptions* fit) {
               cost_functions::RotationParamName,
               cost_functions::RotationParamNames(),
               "axis_angle (FC 3, pi*tanh), quaternion (FC 4, L2 norm), 6d "
-              "(FC 6, Gram-Schmidt) or svd (FC 9, nearest rotation)");
+              "(FC 6, Gram-Schmidt), svd (FC 9, nearest rotation), or the "
+              "classifications bins24 / bins360 (FC 3 x B: azimuth, "
+              "elevation, theta bins, softmax cross-entropy)");
 }
 
 void AddHiddenFlag(FlagTable* flags, train::FitOptions* fit) {

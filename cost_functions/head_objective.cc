@@ -159,7 +159,9 @@ double HeadSampleLoss(RotationParam param, const HeadLoss& loss,
       return PoseLossAndGradient(param, PoseLoss::kGeodesic, output, target,
                                  gradient);
     case HeadLoss::Kind::kLogRobust: {
-      double r[3], jacobian[3 * kMaxOutputs];
+      CHECK(!IsClassification(param))
+          << RotationParamName(param) << ": the log losses need a Log residual";
+      double r[3], jacobian[3 * kMaxRegressionOutputs];
       LogResidualAndJacobian(param, output, target, r, jacobian);
       const double s = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
       double rho, drho;
@@ -310,6 +312,9 @@ network::PoseOutput PoseOutputOf(RotationParam param) {
       return network::PoseOutput::kSixD;
     case RotationParam::kSvd:
       return network::PoseOutput::kSvd;
+    case RotationParam::kBins24:
+    case RotationParam::kBins360:
+      return network::PoseOutput::kScores;
   }
   return network::PoseOutput::kAxisAngle;
 }
@@ -342,6 +347,9 @@ OutputLayerCost::OutputLayerCost(RotationParam param, double tanh_scale,
       hidden_dim_(hidden_dim),
       outputs_(NumOutputs(param)),
       target_(target) {
+  CHECK(!IsClassification(param))
+      << RotationParamName(param)
+      << ": Levenberg-Marquardt needs a Log residual";
   set_num_residuals(3);
   mutable_parameter_block_sizes()->push_back(outputs_ * hidden_dim_);
   mutable_parameter_block_sizes()->push_back(outputs_);
@@ -351,7 +359,7 @@ bool OutputLayerCost::Evaluate(double const* const* parameters,
                                double* residuals, double** jacobians) const {
   const double* W = parameters[0];
   const double* b = parameters[1];
-  double o[kMaxOutputs] = {}, dody[kMaxOutputs];
+  double o[kMaxRegressionOutputs] = {}, dody[kMaxRegressionOutputs];
   for (int k = 0; k < outputs_; ++k) {
     double acc = b[k];
     const double* row = W + k * hidden_dim_;
@@ -366,11 +374,11 @@ bool OutputLayerCost::Evaluate(double const* const* parameters,
       dody[k] = 1;
     }
   }
-  double jacobian_o[3 * kMaxOutputs];
+  double jacobian_o[3 * kMaxRegressionOutputs];
   LogResidualAndJacobian(param_, o, *target_, residuals, jacobian_o);
   if (jacobians == nullptr) return true;
   // dr/dy = dr/do diag(do/dy).
-  double jacobian_y[3 * kMaxOutputs];
+  double jacobian_y[3 * kMaxRegressionOutputs];
   for (int i = 0; i < 3; ++i) {
     for (int k = 0; k < outputs_; ++k) {
       jacobian_y[i * outputs_ + k] = jacobian_o[i * outputs_ + k] * dody[k];

@@ -1,8 +1,12 @@
 #include "cost_functions/pose_losses.h"
 
+#include <glog/logging.h>
+
+#include <algorithm>
 #include <cmath>
 
 #include "ceres/jet.h"
+#include "src/so3/pascal3d_camera.h"
 
 namespace posereg::cost_functions {
 
@@ -53,26 +57,87 @@ const char* RotationParamName(RotationParam param) {
       return "6d";
     case RotationParam::kSvd:
       return "svd";
+    case RotationParam::kBins24:
+      return "bins24";
+    case RotationParam::kBins360:
+      return "bins360";
   }
   return "?";
 }
 
-const char* RotationParamNames() { return "axis_angle, quaternion, 6d, svd"; }
+const char* RotationParamNames() {
+  return "axis_angle, quaternion, 6d, svd, bins24, bins360";
+}
 
 bool ParseRotationParam(const std::string& name, RotationParam* param) {
-  for (RotationParam p : kRotationParams) {
-    if (name == RotationParamName(p)) {
-      *param = p;
-      return true;
+  auto find_in = [&](const auto& list) {
+    for (RotationParam p : list) {
+      if (name == RotationParamName(p)) {
+        *param = p;
+        return true;
+      }
+    }
+    return false;
+  };
+  return find_in(kRotationParams) || find_in(kClassificationParams);
+}
+
+namespace {
+
+// The bin of an angle (radians) on a circle cut into `bins` bins from 0.
+int AngleBin(double angle, int bins) {
+  const double two_pi = 2 * so3::kPi;
+  double wrapped = std::fmod(angle, two_pi);
+  if (wrapped < 0) wrapped += two_pi;
+  const int k = static_cast<int>(std::floor(wrapped / (two_pi / bins)));
+  return std::clamp(k, 0, bins - 1) % bins;
+}
+
+}  // namespace
+
+void RotationToBins(RotationParam param, const so3::Mat3<double>& R,
+                    int bins[3]) {
+  const int b = NumBins(param);
+  CHECK_GT(b, 0) << RotationParamName(param) << " is not a classification";
+  const so3::ViewAngles<double> v = so3::RotationToViewpoint(R);
+  bins[0] = AngleBin(v.azimuth, b);
+  bins[1] = AngleBin(v.elevation, b);
+  bins[2] = AngleBin(v.theta, b);
+}
+
+double BinCrossEntropyLossAndGradient(RotationParam param, const double* pred,
+                                      const RotationTarget& target,
+                                      double* gradient) {
+  const int b = NumBins(param);
+  int truth[3];
+  RotationToBins(param, target.rotation, truth);
+  double loss = 0;
+  for (int a = 0; a < 3; ++a) {
+    const double* z = pred + a * b;
+    // log sum exp, shifted by the maximum so that exp cannot overflow.
+    const double top = *std::max_element(z, z + b);
+    double sum = 0;
+    for (int j = 0; j < b; ++j) sum += std::exp(z[j] - top);
+    const double log_sum = top + std::log(sum);
+    loss += log_sum - z[truth[a]];
+    if (gradient != nullptr) {
+      for (int j = 0; j < b; ++j)
+        gradient[a * b + j] = std::exp(z[j] - log_sum);
+      gradient[a * b + truth[a]] -= 1;
     }
   }
-  return false;
+  return loss;
 }
 
 void LogResidualAndJacobian(RotationParam param, const double* output,
                             const RotationTarget& target, double* r,
                             double* jacobian) {
+  CHECK(!IsClassification(param))
+      << RotationParamName(param) << " outputs have no Log residual";
   switch (param) {
+    case RotationParam::kBins24:
+    case RotationParam::kBins360:
+      return;
     case RotationParam::kAxisAngle:
       JetResidual<3>(
           output, target,
@@ -131,7 +196,7 @@ namespace {
 double GeodesicLossAndGradient(RotationParam param, const double* pred,
                                const RotationTarget& target, double* gradient) {
   const int n = NumOutputs(param);
-  double r[3], jacobian[3 * kMaxOutputs];
+  double r[3], jacobian[3 * kMaxRegressionOutputs];
   LogResidualAndJacobian(param, pred, target, r, gradient ? jacobian : nullptr);
   const double loss = std::sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]);
   if (gradient != nullptr) {
@@ -199,6 +264,9 @@ double MseQuaternionLossAndGradient(const double* pred,
 double PoseLossAndGradient(RotationParam param, PoseLoss loss,
                            const double* pred, const RotationTarget& target,
                            double* gradient) {
+  if (IsClassification(param)) {
+    return BinCrossEntropyLossAndGradient(param, pred, target, gradient);
+  }
   if (loss == PoseLoss::kGeodesic) {
     return GeodesicLossAndGradient(param, pred, target, gradient);
   }
@@ -209,10 +277,13 @@ double PoseLossAndGradient(RotationParam param, PoseLoss loss,
       return MseQuaternionLossAndGradient(pred, target, gradient);
     case RotationParam::kSixD:
     case RotationParam::kSvd: {
-      double rep[kMaxOutputs];
+      double rep[kMaxRegressionOutputs];
       RotationToOutput(param, target.rotation, rep);
       return SquaredDifference(pred, rep, NumOutputs(param), gradient);
     }
+    case RotationParam::kBins24:
+    case RotationParam::kBins360:
+      break;  // handled above
   }
   return 0;
 }
@@ -229,6 +300,17 @@ so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred) {
     case RotationParam::kSvd:
       return so3::ProjectToRotation(
           Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(pred));
+    case RotationParam::kBins24:
+    case RotationParam::kBins360: {
+      const int b = NumBins(param);
+      const double width = 2 * so3::kPi / b;
+      double centre[3];
+      for (int a = 0; a < 3; ++a) {
+        const double* z = pred + a * b;
+        centre[a] = (std::max_element(z, z + b) - z + 0.5) * width;
+      }
+      return so3::ViewpointToRotation(centre[0], centre[1], centre[2]);
+    }
   }
   return so3::Mat3<double>::Identity();
 }
@@ -257,6 +339,15 @@ void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
         for (int j = 0; j < 3; ++j) output[3 * i + j] = R(i, j);
       }
       return;
+    case RotationParam::kBins24:
+    case RotationParam::kBins360: {
+      const int b = NumBins(param);
+      int bins[3];
+      RotationToBins(param, R, bins);
+      std::fill(output, output + 3 * b, 0.0);
+      for (int a = 0; a < 3; ++a) output[a * b + bins[a]] = 1;
+      return;
+    }
   }
 }
 

@@ -29,22 +29,43 @@ enum class RotationParam {
   kSixD,        // 6 outputs (a1, a2), R = Gram-Schmidt (so3::SixDToRotation)
   kSvd,         // 9 outputs M (row-major), R = the rotation nearest to M
                 // (so3::ProcrustesQuaternion; the SVD projection)
+  // Classification (Tulsiani & Malik's viewpoint bins; Render for CNN's 360):
+  // 3 B scores, B per angle (azimuth, elevation, theta), each angle's circle
+  // cut into B bins of width w = 2 pi / B, bin k = [k w, (k + 1) w) after
+  // wrapping the angle into [0, 2 pi). R = R(a, e, t) of the three argmax
+  // bins' centres (k + 1/2) w (so3::ViewpointToRotation).
+  kBins24,   // B = 24 (15 degree bins)
+  kBins360,  // B = 360 (1 degree bins)
 };
 
-// Every parameterisation, in declaration order.
+// The regression parameterisations (a continuous output with a Log
+// residual), in declaration order.
 inline constexpr RotationParam kRotationParams[] = {
     RotationParam::kAxisAngle, RotationParam::kQuaternion, RotationParam::kSixD,
     RotationParam::kSvd};
+// The classification ones.
+inline constexpr RotationParam kClassificationParams[] = {
+    RotationParam::kBins24, RotationParam::kBins360};
 
 // The one spelling of each parameterisation, in flags and in heads files:
-// "axis_angle", "quaternion", "6d", "svd". Parse refuses any other name
-// (false, *param unchanged).
+// "axis_angle", "quaternion", "6d", "svd", "bins24", "bins360". Parse refuses
+// any other name (false, *param unchanged).
 const char* RotationParamName(RotationParam param);
 bool ParseRotationParam(const std::string& name, RotationParam* param);
 // The names above, comma-separated, for help texts and error messages.
 const char* RotationParamNames();
 
-// Number of network outputs of a parameterisation (3, 4, 6 or 9).
+// Bins per angle of a classification parameterisation, 0 for regression.
+constexpr int NumBins(RotationParam param) {
+  return param == RotationParam::kBins24    ? 24
+         : param == RotationParam::kBins360 ? 360
+                                            : 0;
+}
+constexpr bool IsClassification(RotationParam param) {
+  return NumBins(param) > 0;
+}
+
+// Number of network outputs of a parameterisation (3, 4, 6, 9, or 3 B).
 constexpr int NumOutputs(RotationParam param) {
   switch (param) {
     case RotationParam::kAxisAngle:
@@ -55,11 +76,16 @@ constexpr int NumOutputs(RotationParam param) {
       return 6;
     case RotationParam::kSvd:
       return 9;
+    case RotationParam::kBins24:
+    case RotationParam::kBins360:
+      return 3 * NumBins(param);
   }
   return 0;
 }
-// The largest NumOutputs: the size of per-sample output buffers.
-constexpr int kMaxOutputs = 9;
+// The largest NumOutputs of a regression parameterisation (the Log
+// residual's Jacobian buffers), and of any: per-sample output buffers.
+constexpr int kMaxRegressionOutputs = 9;
+constexpr int kMaxOutputs = 3 * 360;
 
 // Which per-sample loss a head is trained with.
 enum class PoseLoss {
@@ -198,6 +224,8 @@ T MseQuaternionLoss(const T* pred, const RotationTarget& target) {
 
 // The Log residual r = Log(R_gt^T R(output)) (3 entries) and, when
 // `jacobian` is not null, dr/doutput (3 x NumOutputs(param), row-major).
+// Regression parameterisations only (a classification output's rotation is
+// piecewise constant in the scores: it has no useful Jacobian).
 // Axis-angle, quaternion and 6D go through forward-mode Jets; SVD chains
 // the Jets' dr/dq* with so3::ProcrustesQuaternion's dq*/dM.
 void LogResidualAndJacobian(RotationParam param, const double* output,
@@ -232,6 +260,23 @@ double MseQuaternionLossAndGradient(const double* pred,
                                     const RotationTarget& target,
                                     double* gradient);
 
+// Classification: the softmax cross-entropy of each angle's B scores z_a
+// against the bin k_a of the truth's angle, summed over the three angles,
+//   L = sum_a (log sum_j exp(z_a,j) - z_a,k_a),   dL/dz_a = softmax(z_a) -
+//   1_k_a.
+// Both PoseLoss kinds of a classification parameterisation are this loss
+// (it is the head's training loss; a "geodesic" of the decoded bins would
+// be piecewise constant).
+double BinCrossEntropyLossAndGradient(RotationParam param, const double* pred,
+                                      const RotationTarget& target,
+                                      double* gradient);
+
+// The bin of each angle (azimuth, elevation, theta) of R, B = NumBins(param)
+// (classification only; see RotationParam). An angle on a bin edge goes to
+// the bin above it, and 2 pi wraps to bin 0.
+void RotationToBins(RotationParam param, const so3::Mat3<double>& R,
+                    int bins[3]);
+
 // Dispatches on (param, loss); pred and gradient have NumOutputs(param)
 // entries.
 double PoseLossAndGradient(RotationParam param, PoseLoss loss,
@@ -239,12 +284,14 @@ double PoseLossAndGradient(RotationParam param, PoseLoss loss,
                            double* gradient);
 
 // The rotation a head output stands for: Exp(w), R(q / |q|), the
-// Gram-Schmidt rotation of (a1, a2), or the rotation nearest to M.
+// Gram-Schmidt rotation of (a1, a2), the rotation nearest to M, or the
+// rotation of the three highest-scoring bins' centres (the lowest index wins
+// a tie).
 so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred);
 
 // The output of a parameterisation that stands for R (the MSE target):
-// Log(R), q(R) with w >= 0, R's first two columns, or R row-major;
-// NumOutputs(param) entries.
+// Log(R), q(R) with w >= 0, R's first two columns, R row-major, or scores
+// 1 at R's bins and 0 elsewhere; NumOutputs(param) entries.
 void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
                       double* output);
 

@@ -566,6 +566,8 @@ int PoseOutputDim(PoseOutput output) {
       return 6;
     case PoseOutput::kSvd:
       return 9;
+    case PoseOutput::kScores:
+      return 0;
   }
   return 0;
 }
@@ -608,7 +610,10 @@ ArchitectureSpec PoseHeadSpec(const PoseHeadOptions& options) {
       spec.layers.push_back(drop);
     }
   }
-  fc("fc_out", PoseOutputDim(options.output));
+  if (options.output == PoseOutput::kScores) CHECK_GT(options.num_scores, 0);
+  fc("fc_out", options.output == PoseOutput::kScores
+                   ? options.num_scores
+                   : PoseOutputDim(options.output));
   LayerSpec out;
   out.name = "pose";
   if (options.output == PoseOutput::kAxisAngle) {

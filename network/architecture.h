@@ -139,12 +139,14 @@ enum class PoseOutput {
   kQuaternion,  // 4 outputs, L2-normalised (w, x, y, z)
   kSixD,        // 6 linear outputs (two 3-vectors, Gram-Schmidt downstream)
   kSvd,         // 9 linear outputs (a 3x3 matrix, projected downstream)
+  kScores,      // PoseHeadOptions::num_scores linear outputs (class scores)
 };
 struct PoseHeadOptions {
   std::string name = "pose_head";
   int input_dim = 4096;
   std::vector<int> hidden = {4096, 500};
   PoseOutput output = PoseOutput::kAxisAngle;
+  int num_scores = 0;  // with PoseOutput::kScores: the number of outputs
   bool batch_norm = true;
   double bn_momentum = 0.1;
   double bn_epsilon = 1e-5;
@@ -152,6 +154,8 @@ struct PoseHeadOptions {
   InitSpec weight_init;  // default: PyTorch's fan-in uniform
   uint64_t seed = 0;
 };
+// Outputs of a fixed-size pose output (3, 4, 6, 9); 0 for kScores, whose
+// count is PoseHeadOptions::num_scores.
 int PoseOutputDim(PoseOutput output);
 ArchitectureSpec PoseHeadSpec(const PoseHeadOptions& options);
 

@@ -269,10 +269,11 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
   *result = FinetuneResult();
   if (!util::OptionsValid(o.Check(), error)) return false;
   try {
-    // Heads and the feature network cut at the heads' layer.
-    // Check() has parsed it; the reported losses are geodesic.
+    // The training loss (Check() has parsed it); the reported losses are
+    // geodesic.
     cost_functions::HeadLoss training_loss, geodesic;
     cost_functions::HeadLoss::Parse(o.loss, &training_loss, error);
+    // Heads and the feature network cut at the heads' layer.
     HeadSet heads = LoadHeads(o.heads);
     network::ModelMetadata metadata;
     std::unique_ptr<network::Network> features =

@@ -756,6 +756,21 @@ util::OptionError FitOptions::Check() const {
   }
   if (!stage1 && !stage2)
     return Error{"", "both stages are disabled: nothing to train"};
+  if (cost_functions::IsClassification(representation)) {
+    // Every loss of a classification head is its cross-entropy, which has
+    // no Log residual for Levenberg-Marquardt or the robust log losses.
+    if (solver == Solver::kCeresLm)
+      return Error{
+          "solver",
+          ": ceres_lm needs a Log residual; fit " +
+              std::string(cost_functions::RotationParamName(representation)) +
+              " heads with ceres_lbfgs, adam or sgd"};
+    if (stage2_loss.kind == HeadLoss::Kind::kLogRobust)
+      return Error{"loss",
+                   ": " + stage2_loss.ToString() +
+                       " needs a Log residual; a classification head "
+                       "trains with its cross-entropy (--loss=geodesic)"};
+  }
   if (batch_size < 2)
     return Error{"batch_size", " must be at least 2 (BatchNorm), got " +
                                    std::to_string(batch_size)};
@@ -981,6 +996,7 @@ std::unique_ptr<network::Network> MakeHead(const FitOptions& options,
   head.input_dim = static_cast<int>(feature_dim);
   head.hidden = options.hidden;
   head.output = cost_functions::PoseOutputOf(options.representation);
+  head.num_scores = cost_functions::NumOutputs(options.representation);
   head.batch_norm = options.batch_norm;
   head.seed = seed;
   return std::make_unique<network::Network>(network::PoseHeadSpec(head));

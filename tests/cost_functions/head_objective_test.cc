@@ -28,6 +28,7 @@ Fixture<T> MakeFixture(RotationParam param, uint64_t seed) {
   o.input_dim = 6;
   o.hidden = {5, 4};
   o.output = PoseOutputOf(param);
+  o.num_scores = NumOutputs(param);
   o.seed = seed;
   Fixture<T> f;
   f.head = std::make_unique<network::NetworkT<T>>(network::PoseHeadSpec(o));
@@ -68,8 +69,15 @@ std::vector<HeadLoss> AllLossKinds() {
 // should be almost none at this step) instead of compared.
 // With l2 > 0 the same check covers the L2 (Tikhonov) term's gradient.
 void ExpectGradientMatchesCentralDifferences(double l2) {
-  for (RotationParam param : kRotationParams) {
+  std::vector<RotationParam> params(std::begin(kRotationParams),
+                                    std::end(kRotationParams));
+  params.push_back(RotationParam::kBins24);  // its cross-entropy
+  for (RotationParam param : params) {
     for (const HeadLoss& loss : AllLossKinds()) {
+      // A classification head's losses are its cross-entropy (the log
+      // losses need a Log residual, which it has not).
+      if (IsClassification(param) && loss.kind == HeadLoss::Kind::kLogRobust)
+        continue;
       Fixture<double> f = MakeFixture<double>(param, 3);
       HeadObjectiveT<double> objective(f.head.get(), param, &f.data, 5);
       HeadFirstOrderFunctionT<double> function(&objective, loss, l2);

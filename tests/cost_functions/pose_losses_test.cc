@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "src/so3/distance.h"
+#include "src/so3/pascal3d_camera.h"
 #include "tests/cost_functions/random_rotations.h"
 
 namespace posereg::cost_functions {
@@ -73,6 +74,9 @@ const double* Prediction(const Case& c, RotationParam param) {
       return c.six_d_pred;
     case RotationParam::kSvd:
       return c.svd_pred;
+    case RotationParam::kBins24:
+    case RotationParam::kBins360:
+      break;  // ClassificationTest below
   }
   return nullptr;
 }
@@ -93,6 +97,8 @@ double ExpectedLoss(const Case& c, RotationParam param, PoseLoss loss,
                                          : MseQuaternionLoss(pred, target);
     case RotationParam::kSixD:
     case RotationParam::kSvd:
+    case RotationParam::kBins24:  // not reached: ClassificationTest below
+    case RotationParam::kBins360:
       break;
   }
   if (loss == PoseLoss::kGeodesic) return c.offset.norm();
@@ -409,6 +415,155 @@ TEST(OutputToRotationTest, MatchesExpAndNormalisedQuaternion) {
              Eigen::Quaterniond(q(0), q(1), q(2), q(3)).toRotationMatrix())
                 .norm(),
             1e-14);
+}
+
+}  // namespace
+}  // namespace posereg::cost_functions
+
+namespace posereg::cost_functions {
+namespace {
+
+// The rotation of three bin indices' centres, (k + 1/2) 2 pi / B each.
+Mat3d BinCentreRotation(int bins, int azimuth, int elevation, int theta) {
+  const double w = 2 * so3::kPi / bins;
+  return so3::ViewpointToRotation((azimuth + 0.5) * w, (elevation + 0.5) * w,
+                                  (theta + 0.5) * w);
+}
+
+// Elevation bins whose centre is a valid elevation, in [-pi/2, pi/2] after
+// wrapping: the others stand for the same rotations as valid ones.
+std::vector<int> ValidElevationBins(int bins) {
+  std::vector<int> valid;
+  for (int k = 0; k < bins; ++k) {
+    const double centre = (k + 0.5) * 2 * so3::kPi / bins;
+    if (centre < so3::kPi / 2 || centre > 1.5 * so3::kPi) valid.push_back(k);
+  }
+  return valid;
+}
+
+// Decoding is exact on bin centres: the scores of a centre rotation
+// (RotationToOutput) decode to the same rotation, and RotationToBins gives
+// back its bins.
+TEST(ClassificationTest, DecodingIsExactOnBinCentres) {
+  std::mt19937 rng(5);
+  for (RotationParam param : kClassificationParams) {
+    SCOPED_TRACE(RotationParamName(param));
+    const int b = NumBins(param);
+    const std::vector<int> elevations = ValidElevationBins(b);
+    std::uniform_int_distribution<int> any(0, b - 1);
+    std::uniform_int_distribution<int> valid(0, elevations.size() - 1);
+    for (int trial = 0; trial < 200; ++trial) {
+      const int az = any(rng), el = elevations[valid(rng)], th = any(rng);
+      const Mat3d R = BinCentreRotation(b, az, el, th);
+      int bins[3];
+      RotationToBins(param, R, bins);
+      EXPECT_EQ(bins[0], az);
+      EXPECT_EQ(bins[1], el);
+      EXPECT_EQ(bins[2], th);
+      std::vector<double> scores(NumOutputs(param));
+      RotationToOutput(param, R, scores.data());
+      EXPECT_LT((OutputToRotation(param, scores.data()) - R).norm(), 1e-12);
+    }
+  }
+}
+
+// Bin assignment is stable: every angle within 0.49 of a bin width of a
+// centre falls in that bin, at both ends of the circle too (azimuth just
+// below 2 pi is the last bin, theta just below 0 wraps to the last bin).
+TEST(ClassificationTest, BinAssignmentIsStableInsideEachBin) {
+  for (RotationParam param : kClassificationParams) {
+    SCOPED_TRACE(RotationParamName(param));
+    const int b = NumBins(param);
+    const double w = 2 * so3::kPi / b;
+    for (int k = 0; k < b; ++k) {
+      for (double offset : {-0.49, -0.25, 0.0, 0.25, 0.49}) {
+        const double angle = (k + 0.5 + offset) * w;
+        int bins[3];
+        // Elevation held at a mid value; azimuth and theta sweep the circle
+        // (theta as the equivalent angle in (-pi, pi]).
+        RotationToBins(
+            param,
+            so3::ViewpointToRotation(
+                angle, 0.3, angle > so3::kPi ? angle - 2 * so3::kPi : angle),
+            bins);
+        EXPECT_EQ(bins[0], k) << "azimuth " << angle;
+        EXPECT_EQ(bins[2], k) << "theta " << angle;
+      }
+    }
+    int bins[3];
+    RotationToBins(param, so3::ViewpointToRotation(-1e-9, 0.3, -1e-9), bins);
+    EXPECT_EQ(bins[0], b - 1);
+    EXPECT_EQ(bins[2], b - 1);
+  }
+}
+
+// The cross-entropy equals sum_a -log softmax(z_a)[k_a] computed directly,
+// and its gradient matches central differences, for scores from mild to
+// large (the log-sum-exp shift must keep it finite).
+TEST(ClassificationTest, CrossEntropyAndGradientMatchCentralDifferences) {
+  std::mt19937 rng(9);
+  for (RotationParam param : kClassificationParams) {
+    SCOPED_TRACE(RotationParamName(param));
+    const int b = NumBins(param), n = NumOutputs(param);
+    for (double spread : {0.5, 5.0, 300.0}) {
+      std::normal_distribution<double> normal(0, spread);
+      const Mat3d R = RandomRotation(&rng);
+      std::vector<double> z(n), gradient(n);
+      for (double& v : z) v = normal(rng);
+      const double loss = PoseLossAndGradient(param, PoseLoss::kGeodesic,
+                                              z.data(), R, gradient.data());
+      int truth[3];
+      RotationToBins(param, R, truth);
+      long double expected = 0;
+      for (int a = 0; a < 3; ++a) {
+        long double sum = 0;
+        for (int j = 0; j < b; ++j) {
+          sum += std::exp(static_cast<long double>(z[a * b + j]) -
+                          z[a * b + truth[a]]);
+        }
+        expected += std::log(sum);
+      }
+      EXPECT_NEAR(loss, static_cast<double>(expected),
+                  1e-9 * std::max(1.0, loss));
+      EXPECT_EQ(
+          PoseLossAndGradient(param, PoseLoss::kMse, z.data(), R, nullptr),
+          loss);
+      if (spread > 100) continue;  // differences of a saturated softmax
+      const double h = 1e-6;
+      for (int j = 0; j < n; j += std::max(1, n / 40)) {
+        std::vector<double> plus = z, minus = z;
+        plus[j] += h;
+        minus[j] -= h;
+        const double numeric = (PoseLossAndGradient(param, PoseLoss::kGeodesic,
+                                                    plus.data(), R, nullptr) -
+                                PoseLossAndGradient(param, PoseLoss::kGeodesic,
+                                                    minus.data(), R, nullptr)) /
+                               (2 * h);
+        EXPECT_NEAR(gradient[j], numeric, 1e-7) << "score " << j;
+      }
+    }
+  }
+}
+
+// Any scores decode to a rotation (R^T R = I, det 1), ties to the lowest bin.
+TEST(ClassificationTest, EveryScoreVectorGivesARotationAndTiesGoLow) {
+  std::mt19937 rng(13);
+  std::normal_distribution<double> normal(0, 3);
+  for (RotationParam param : kClassificationParams) {
+    SCOPED_TRACE(RotationParamName(param));
+    std::vector<double> z(NumOutputs(param));
+    for (int trial = 0; trial < 50; ++trial) {
+      for (double& v : z) v = normal(rng);
+      const Mat3d R = OutputToRotation(param, z.data());
+      EXPECT_LT((R.transpose() * R - Mat3d::Identity()).norm(), 1e-12);
+      EXPECT_NEAR(R.determinant(), 1.0, 1e-12);
+    }
+    std::fill(z.begin(), z.end(), 0.0);
+    EXPECT_LT((OutputToRotation(param, z.data()) -
+               BinCentreRotation(NumBins(param), 0, 0, 0))
+                  .norm(),
+              1e-12);
+  }
 }
 
 }  // namespace

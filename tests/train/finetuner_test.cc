@@ -35,12 +35,20 @@ Eigen::Matrix3d RandomRotation(std::mt19937* rng) {
 }
 
 // Gradients of the weighted geodesic loss and of a robust one (Cauchy on
-// the squared angle) through the heads AND the feature network
-// (network/pose_model.h), in double precision, against central
-// differences, at a few parameters of every layer with parameters.
+// the squared angle), and of a classification head's cross-entropy,
+// through the heads AND the feature network (network/pose_model.h), in
+// double precision, against central differences, at a few parameters of
+// every layer with parameters.
 TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
+  std::vector<RotationParam> params(std::begin(cost_functions::kRotationParams),
+                                    std::end(cost_functions::kRotationParams));
+  params.push_back(RotationParam::kBins24);
   for (const char* loss_name : {"geodesic", "log:cauchy:0.3"})
-    for (RotationParam param : cost_functions::kRotationParams) {
+    for (RotationParam param : params) {
+      // A classification head has one loss, its cross-entropy.
+      if (cost_functions::IsClassification(param) &&
+          std::string(loss_name) != "geodesic")
+        continue;
       SCOPED_TRACE(cost_functions::RotationParamName(param) + std::string(" ") +
                    loss_name);
       cost_functions::HeadLoss loss;
@@ -60,6 +68,7 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
         o.input_dim = 10;
         o.hidden = {6};
         o.output = cost_functions::PoseOutputOf(param);
+        o.num_scores = cost_functions::NumOutputs(param);
         o.seed = 11 + h;
         heads.push_back(std::make_unique<network::NetworkT<double>>(
             network::PoseHeadSpec(o)));

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "src/features/synthetic_cache.h"
+#include "src/so3/distance.h"
 #include "src/util/atomic_file.h"
 #include "tests/fixtures/network_difference.h"
 #include "tests/fixtures/scoped_temp_dir.h"
@@ -109,6 +110,69 @@ INSTANTIATE_TEST_SUITE_P(
         SolverCase{Solver::kSgd, RotationParam::kSixD},
         SolverCase{Solver::kSgd, RotationParam::kSvd}),
     SolverCaseName);
+
+class ClassificationFitTest : public ::testing::TestWithParam<SolverCase> {};
+
+// Classification heads cannot beat their bins: the floor is the held-out
+// MedErr of the truths' own bin centres. Every solver that accepts them
+// comes within 3 degrees of it on the synthetic cache.
+TEST_P(ClassificationFitTest, ReachesTheBinCentresFloor) {
+  const RotationParam param = GetParam().param;
+  const features::FeatureCache train = Cache(1000, 2);
+  const features::FeatureCache val = Cache(200, 3);
+  std::vector<double> floor_errors;
+  std::vector<double> scores(cost_functions::NumOutputs(param));
+  for (const Eigen::Matrix3d& R : val.rotations) {
+    cost_functions::RotationToOutput(param, R, scores.data());
+    floor_errors.push_back(
+        so3::GeodesicDistanceLog(
+            cost_functions::OutputToRotation(param, scores.data()), R) *
+        180 / so3::kPi);
+  }
+  std::nth_element(floor_errors.begin(),
+                   floor_errors.begin() + floor_errors.size() / 2,
+                   floor_errors.end());
+  const double floor = floor_errors[floor_errors.size() / 2];
+  HeadSet heads;
+  const auto results =
+      FitAllHeads(SmallHead(GetParam().solver, param), train, &val, &heads);
+  ASSERT_EQ(results.size(), 2u);
+  for (const HeadFitResult& r : results) {
+    std::printf("%s %s %s: val MedErr %.3f deg (bin-centre floor %.3f)\n",
+                SolverName(GetParam().solver),
+                cost_functions::RotationParamName(param), r.class_name.c_str(),
+                r.val_mederr_deg, floor);
+    EXPECT_LT(r.val_mederr_deg, floor + 3.0) << r.class_name;
+    EXPECT_GE(r.val_mederr_deg, 0.0);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    Solvers, ClassificationFitTest,
+    ::testing::Values(SolverCase{Solver::kCeresLbfgs, RotationParam::kBins24},
+                      SolverCase{Solver::kAdam, RotationParam::kBins24},
+                      SolverCase{Solver::kSgd, RotationParam::kBins24},
+                      SolverCase{Solver::kCeresLbfgs, RotationParam::kBins360}),
+    SolverCaseName);
+
+// Levenberg-Marquardt and the log losses need a Log residual, which a
+// classification head does not have: one clear error each.
+TEST(ClassificationFitTest, LevenbergMarquardtAndLogLossesAreRefused) {
+  FitOptions o = SmallHead(Solver::kCeresLm, RotationParam::kBins24);
+  util::OptionError error = o.Check();
+  EXPECT_EQ(error.field, "solver");
+  EXPECT_NE(error.problem.find("ceres_lm needs a Log residual"),
+            std::string::npos)
+      << error.problem;
+  o.solver = Solver::kCeresLbfgs;
+  std::string parse_error;
+  ASSERT_TRUE(cost_functions::HeadLoss::Parse("log:cauchy:0.2", &o.stage2_loss,
+                                              &parse_error));
+  error = o.Check();
+  EXPECT_EQ(error.field, "loss");
+  o.stage2_loss = cost_functions::HeadLoss();
+  EXPECT_TRUE(o.Check().ok());
+}
 
 // All parameters and BatchNorm buffers of two heads, bit for bit.
 void ExpectSameHead(network::Network& a, network::Network& b,

@@ -125,6 +125,8 @@ class PredictorTest : public ::testing::Test {
                     cost_functions::RotationParam::kSixD, 1024);
     SaveRandomHeads(SvdHeads(), {"car", "chair"}, {},
                     cost_functions::RotationParam::kSvd, 1024);
+    SaveRandomHeads(BinsHeads(), {"car", "chair"}, {},
+                    cost_functions::RotationParam::kBins24, 1024);
   }
   static void TearDownTestSuite() {
     delete root_dir_;  // removes the directory
@@ -157,6 +159,7 @@ class PredictorTest : public ::testing::Test {
   static std::string QuaternionHeads() { return *root_ + "/heads_q.h5"; }
   static std::string SixDHeads() { return *root_ + "/heads_6d.h5"; }
   static std::string SvdHeads() { return *root_ + "/heads_svd.h5"; }
+  static std::string BinsHeads() { return *root_ + "/heads_bins24.h5"; }
 
   // The dataset's objects by sample id.
   static std::map<std::string, data::ObjectSample> Objects() {
@@ -280,6 +283,12 @@ TEST_F(PredictorTest, QuaternionHeadsToo) {
 TEST_F(PredictorTest, SixDAndSvdHeadsToo) {
   ExpectPredictionsEqualCache(SixDHeads(), Cache(), augment::CropOptions());
   ExpectPredictionsEqualCache(SvdHeads(), Cache(), augment::CropOptions());
+}
+
+// A classification head's prediction is its bins' centres, from the image as
+// from the cached features.
+TEST_F(PredictorTest, ClassificationHeadsToo) {
+  ExpectPredictionsEqualCache(BinsHeads(), Cache(), augment::CropOptions());
 }
 
 TEST_F(PredictorTest, CropSettingsFromTheCacheReproduceItsFeatures) {
