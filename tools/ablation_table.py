@@ -37,21 +37,42 @@ def main():
                 rows[key] = []
                 order.append(key)
             rows[key].append((r["seed"], run["mean_med_err_deg"], run["mean_acc_pi6"],
-                              run["num_categories_present"]))
+                              run["num_categories_present"], run.get("mean_acc_pi18"),
+                              float(r["seconds"]) if r.get("seconds") else None,
+                              int(r["parameters"]) if r.get("parameters") else None))
 
-    lines = [f"Commit {args.commit}. {args.settings}.", "",
-             "| experiment | variant | seeds | MedErr (deg), mean ± sd | MedErr min-max | "
-             "Acc@pi/6, mean ± sd | Acc min-max |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+    # Optional columns, shown when every run has them: Acc@pi/18 (eval since
+    # 3749032), the fit's wall time and the parameters per head (runs.csv
+    # columns "seconds" and "parameters", as scripts/heads_bench.sh writes).
+    every = lambda i: all(v[i] is not None for values in rows.values() for v in values)
+    has_pi18, has_seconds, has_parameters = every(4), every(5), every(6)
+    header = ("| experiment | variant | seeds | MedErr (deg), mean ± sd | MedErr min-max | "
+              "Acc@pi/6, mean ± sd | Acc min-max |")
+    rule = "|---|---|---:|---:|---:|---:|---:|"
+    for shown, title in ((has_pi18, " Acc@pi/18, mean ± sd |"),
+                         (has_seconds, " fit seconds, mean |"),
+                         (has_parameters, " parameters per head |")):
+        if shown:
+            header += title
+            rule += "---:|"
+    lines = [f"Commit {args.commit}. {args.settings}.", "", header, rule]
     for key in sorted(order, key=lambda k: [o[0] for o in order].index(k[0])):
         values = rows[key]
         med = [v[1] for v in values]
         acc = [v[2] for v in values]
-        lines.append(f"| {key[0]} | {key[1]} | {len(values)} | "
-                     f"{statistics.mean(med):.2f} ± {sd(med):.2f} | "
-                     f"{min(med):.2f}-{max(med):.2f} | "
-                     f"{statistics.mean(acc):.3f} ± {sd(acc):.3f} | "
-                     f"{min(acc):.3f}-{max(acc):.3f} |")
+        line = (f"| {key[0]} | {key[1]} | {len(values)} | "
+                f"{statistics.mean(med):.2f} ± {sd(med):.2f} | "
+                f"{min(med):.2f}-{max(med):.2f} | "
+                f"{statistics.mean(acc):.3f} ± {sd(acc):.3f} | "
+                f"{min(acc):.3f}-{max(acc):.3f} |")
+        if has_pi18:
+            pi18 = [v[4] for v in values]
+            line += f" {statistics.mean(pi18):.3f} ± {sd(pi18):.3f} |"
+        if has_seconds:
+            line += f" {statistics.mean(v[5] for v in values):.1f} |"
+        if has_parameters:
+            line += f" {values[0][6]:,} |".replace(",", " ")
+        lines.append(line)
     categories = {v[3] for values in rows.values() for v in values}
     lines += ["", f"Means over the {', '.join(str(c) for c in sorted(categories))} "
               "categories present in the test set; per-seed, per-category figures in each "
