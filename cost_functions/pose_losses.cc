@@ -90,7 +90,8 @@ int AngleBin(double angle, int bins) {
   double wrapped = std::fmod(angle, two_pi);
   if (wrapped < 0) wrapped += two_pi;
   const int k = static_cast<int>(std::floor(wrapped / (two_pi / bins)));
-  return std::clamp(k, 0, bins - 1) % bins;
+  // wrapped + 2 pi can round to 2 pi exactly for a tiny negative angle.
+  return std::clamp(k, 0, bins - 1);
 }
 
 }  // namespace

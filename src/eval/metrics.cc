@@ -108,17 +108,17 @@ CategoryMetrics ComputeCategoryMetrics(const std::vector<double>& errors_deg) {
     return metrics;
   }
   metrics.median_error_deg = Median(errors_deg);
-  const auto correct = std::count_if(errors_deg.begin(), errors_deg.end(),
-                                     WithinAccuracyThreshold);
-  metrics.accuracy =
-      static_cast<double>(correct) / static_cast<double>(errors_deg.size());
-  const auto fine =
-      std::count_if(errors_deg.begin(), errors_deg.end(), [](double error) {
-        return error <=
-               kFineAccuracyThresholdDegrees + kThresholdToleranceDegrees;
-      });
-  metrics.accuracy_pi18 =
-      static_cast<double>(fine) / static_cast<double>(errors_deg.size());
+  // The fraction of errors within a threshold (degrees), with the shared
+  // tolerance for angles computed to rounding exactly at it.
+  auto fraction_within = [&](double threshold) {
+    const auto within = std::count_if(
+        errors_deg.begin(), errors_deg.end(), [threshold](double error) {
+          return error <= threshold + kThresholdToleranceDegrees;
+        });
+    return static_cast<double>(within) / static_cast<double>(errors_deg.size());
+  };
+  metrics.accuracy = fraction_within(kAccuracyThresholdDegrees);
+  metrics.accuracy_pi18 = fraction_within(kFineAccuracyThresholdDegrees);
   return metrics;
 }
 

@@ -35,16 +35,26 @@ std::string Format(double value, int decimals) {
 // The value of one table cell: category c (0..11) or the mean (c == 12);
 // NaN when the category has no samples.
 double Cell(const EvalReport& report, Metric metric, int c) {
+  if (c == kNumCategories) {
+    switch (metric) {
+      case Metric::kMedErr:
+        return report.mean_median_error_deg;
+      case Metric::kAccuracy:
+        return report.mean_accuracy;
+      case Metric::kAccuracyPi18:
+        return report.mean_accuracy_pi18;
+    }
+  }
+  // (categories has kNumCategories entries: index it only below that.)
   const auto& category = report.categories[c];
-  if (c < kNumCategories && !category.has_value()) return std::nan("");
-  const bool mean = c == kNumCategories;
+  if (!category.has_value()) return std::nan("");
   switch (metric) {
     case Metric::kMedErr:
-      return mean ? report.mean_median_error_deg : category->median_error_deg;
+      return category->median_error_deg;
     case Metric::kAccuracy:
-      return mean ? report.mean_accuracy : category->accuracy;
+      return category->accuracy;
     case Metric::kAccuracyPi18:
-      return mean ? report.mean_accuracy_pi18 : category->accuracy_pi18;
+      return category->accuracy_pi18;
   }
   return std::nan("");
 }
