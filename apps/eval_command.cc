@@ -166,7 +166,8 @@ bool EvaluateRuns(const std::vector<Run>& runs,
   }
   for (const Run& run : runs) {
     reports->push_back(
-        {run.name, eval::EvaluatePredictions(run.predictions, ground_truth)});
+        {run.name, eval::EvaluatePredictions(run.predictions, ground_truth),
+         eval::EvaluatePredictedDistributions(run.predictions, ground_truth)});
   }
   return true;
 }

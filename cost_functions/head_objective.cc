@@ -159,8 +159,9 @@ double HeadSampleLoss(RotationParam param, const HeadLoss& loss,
       return PoseLossAndGradient(param, PoseLoss::kGeodesic, output, target,
                                  gradient);
     case HeadLoss::Kind::kLogRobust: {
-      CHECK(!IsClassification(param))
-          << RotationParamName(param) << ": the log losses need a Log residual";
+      CHECK(!HasOwnTrainingLoss(param))
+          << RotationParamName(param)
+          << " heads train with their own loss, not a log loss";
       double r[3], jacobian[3 * kMaxRegressionOutputs];
       LogResidualAndJacobian(param, output, target, r, jacobian);
       const double s = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
@@ -311,6 +312,7 @@ network::PoseOutput PoseOutputOf(RotationParam param) {
     case RotationParam::kSixD:
       return network::PoseOutput::kSixD;
     case RotationParam::kSvd:
+    case RotationParam::kMatrixFisher:  // 9 linear outputs, as SVD's
       return network::PoseOutput::kSvd;
     case RotationParam::kBins24:
     case RotationParam::kBins360:
@@ -347,9 +349,9 @@ OutputLayerCost::OutputLayerCost(RotationParam param, double tanh_scale,
       hidden_dim_(hidden_dim),
       outputs_(NumOutputs(param)),
       target_(target) {
-  CHECK(!IsClassification(param))
+  CHECK(!HasOwnTrainingLoss(param))
       << RotationParamName(param)
-      << ": Levenberg-Marquardt needs a Log residual";
+      << " heads train with their own loss, not a Log residual";
   set_num_residuals(3);
   mutable_parameter_block_sizes()->push_back(outputs_ * hidden_dim_);
   mutable_parameter_block_sizes()->push_back(outputs_);

@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "ceres/jet.h"
+#include "src/so3/matrix_fisher.h"
 #include "src/so3/pascal3d_camera.h"
 
 namespace posereg::cost_functions {
@@ -61,12 +62,14 @@ const char* RotationParamName(RotationParam param) {
       return "bins24";
     case RotationParam::kBins360:
       return "bins360";
+    case RotationParam::kMatrixFisher:
+      return "matrix_fisher";
   }
   return "?";
 }
 
 const char* RotationParamNames() {
-  return "axis_angle, quaternion, 6d, svd, bins24, bins360";
+  return "axis_angle, quaternion, 6d, svd, bins24, bins360, matrix_fisher";
 }
 
 bool ParseRotationParam(const std::string& name, RotationParam* param) {
@@ -79,7 +82,8 @@ bool ParseRotationParam(const std::string& name, RotationParam* param) {
     }
     return false;
   };
-  return find_in(kRotationParams) || find_in(kClassificationParams);
+  return find_in(kRotationParams) || find_in(kClassificationParams) ||
+         find_in(kProbabilisticParams);
 }
 
 namespace {
@@ -163,7 +167,8 @@ void LogResidualAndJacobian(RotationParam param, const double* output,
           },
           r, jacobian);
       return;
-    case RotationParam::kSvd: {
+    case RotationParam::kSvd:
+    case RotationParam::kMatrixFisher: {
       // M row-major: Eigen's Map of a row-major 3x3.
       const so3::Mat3<double> M =
           Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
@@ -262,11 +267,29 @@ double MseQuaternionLossAndGradient(const double* pred,
   return e[0] * e[0] + e[1] * e[1] + e[2] * e[2] + e[3] * e[3];
 }
 
+double MatrixFisherLossAndGradient(const double* pred,
+                                   const RotationTarget& target,
+                                   double* gradient) {
+  using RowMajor = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+  const so3::Mat3<double> A = Eigen::Map<const RowMajor>(pred);
+  so3::Mat3<double> dA;
+  const double loss = so3::MatrixFisherNegativeLogLikelihood(
+      A, target.rotation, gradient ? &dA : nullptr);
+  if (gradient != nullptr) {
+    Eigen::Map<RowMajor> out(gradient);
+    out = dA;
+  }
+  return loss;
+}
+
 double PoseLossAndGradient(RotationParam param, PoseLoss loss,
                            const double* pred, const RotationTarget& target,
                            double* gradient) {
   if (IsClassification(param)) {
     return BinCrossEntropyLossAndGradient(param, pred, target, gradient);
+  }
+  if (param == RotationParam::kMatrixFisher && loss == PoseLoss::kGeodesic) {
+    return MatrixFisherLossAndGradient(pred, target, gradient);
   }
   if (loss == PoseLoss::kGeodesic) {
     return GeodesicLossAndGradient(param, pred, target, gradient);
@@ -277,7 +300,8 @@ double PoseLossAndGradient(RotationParam param, PoseLoss loss,
     case RotationParam::kQuaternion:
       return MseQuaternionLossAndGradient(pred, target, gradient);
     case RotationParam::kSixD:
-    case RotationParam::kSvd: {
+    case RotationParam::kSvd:
+    case RotationParam::kMatrixFisher: {
       double rep[kMaxRegressionOutputs];
       RotationToOutput(param, target.rotation, rep);
       return SquaredDifference(pred, rep, NumOutputs(param), gradient);
@@ -299,6 +323,7 @@ so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred) {
     case RotationParam::kSixD:
       return so3::SixDToRotation(pred);
     case RotationParam::kSvd:
+    case RotationParam::kMatrixFisher:
       return so3::ProjectToRotation(
           Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(pred));
     case RotationParam::kBins24:
@@ -336,6 +361,7 @@ void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
       }
       return;
     case RotationParam::kSvd:
+    case RotationParam::kMatrixFisher:
       for (int i = 0; i < 3; ++i) {
         for (int j = 0; j < 3; ++j) output[3 * i + j] = R(i, j);
       }

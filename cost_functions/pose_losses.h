@@ -36,6 +36,11 @@ enum class RotationParam {
   // bins' centres (k + 1/2) w (so3::ViewpointToRotation).
   kBins24,   // B = 24 (15 degree bins)
   kBins360,  // B = 360 (1 degree bins)
+  // Probabilistic: 9 outputs A (row-major), the parameter of the matrix
+  // Fisher distribution p(R | A) = exp(tr(A^T R)) / c(A) (Mohlin et al.
+  // 2020; src/so3/matrix_fisher.h); R = its mode, the rotation nearest to A
+  // (as kSvd), and the singular values of A its concentration.
+  kMatrixFisher,
 };
 
 // The regression parameterisations (a continuous output with a Log
@@ -46,9 +51,13 @@ inline constexpr RotationParam kRotationParams[] = {
 // The classification ones.
 inline constexpr RotationParam kClassificationParams[] = {
     RotationParam::kBins24, RotationParam::kBins360};
+// The probabilistic ones (a distribution over SO(3) per sample).
+inline constexpr RotationParam kProbabilisticParams[] = {
+    RotationParam::kMatrixFisher};
 
 // The one spelling of each parameterisation, in flags and in heads files:
-// "axis_angle", "quaternion", "6d", "svd", "bins24", "bins360". Parse refuses
+// "axis_angle", "quaternion", "6d", "svd", "bins24", "bins360",
+// "matrix_fisher". Parse refuses
 // any other name (false, *param unchanged).
 const char* RotationParamName(RotationParam param);
 bool ParseRotationParam(const std::string& name, RotationParam* param);
@@ -64,6 +73,15 @@ constexpr int NumBins(RotationParam param) {
 constexpr bool IsClassification(RotationParam param) {
   return NumBins(param) > 0;
 }
+constexpr bool IsProbabilistic(RotationParam param) {
+  return param == RotationParam::kMatrixFisher;
+}
+// A head trained with a loss of its own (the classifications'
+// cross-entropy, the matrix Fisher negative log-likelihood) rather than an
+// angle of a Log residual: no robust log losses, no Levenberg-Marquardt.
+constexpr bool HasOwnTrainingLoss(RotationParam param) {
+  return IsClassification(param) || IsProbabilistic(param);
+}
 
 // Number of network outputs of a parameterisation (3, 4, 6, 9, or 3 B).
 constexpr int NumOutputs(RotationParam param) {
@@ -75,6 +93,7 @@ constexpr int NumOutputs(RotationParam param) {
     case RotationParam::kSixD:
       return 6;
     case RotationParam::kSvd:
+    case RotationParam::kMatrixFisher:
       return 9;
     case RotationParam::kBins24:
     case RotationParam::kBins360:
@@ -224,7 +243,8 @@ T MseQuaternionLoss(const T* pred, const RotationTarget& target) {
 
 // The Log residual r = Log(R_gt^T R(output)) (3 entries) and, when
 // `jacobian` is not null, dr/doutput (3 x NumOutputs(param), row-major).
-// Regression parameterisations only (a classification output's rotation is
+// Regression and matrix Fisher parameterisations (the latter's rotation is
+// its mode, as kSvd's); not the classifications (their rotation is
 // piecewise constant in the scores: it has no useful Jacobian).
 // Axis-angle, quaternion and 6D go through forward-mode Jets; SVD chains
 // the Jets' dr/dq* with so3::ProcrustesQuaternion's dq*/dM.
@@ -260,6 +280,17 @@ double MseQuaternionLossAndGradient(const double* pred,
                                     const RotationTarget& target,
                                     double* gradient);
 
+// Matrix Fisher: the negative log-likelihood of the truth under the
+// distribution of parameter A = the 9 outputs (row-major),
+//   L = log c(A) - tr(A^T R_gt),   dL/dA = U diag(d log c / ds) V^T - R_gt
+// (so3::MatrixFisherNegativeLogLikelihood). The geodesic PoseLoss kind of a
+// matrix Fisher head is this loss; its MSE kind is the SVD head's
+// |A - R_gt|_F^2 (the warm start: it brings A near the truth with unit
+// concentration, from which the likelihood sharpens it).
+double MatrixFisherLossAndGradient(const double* pred,
+                                   const RotationTarget& target,
+                                   double* gradient);
+
 // Classification: the softmax cross-entropy of each angle's B scores z_a
 // against the bin k_a of the truth's angle, summed over the three angles,
 //   L = sum_a (log sum_j exp(z_a,j) - z_a,k_a),   dL/dz_a = softmax(z_a) -
@@ -284,13 +315,14 @@ double PoseLossAndGradient(RotationParam param, PoseLoss loss,
                            double* gradient);
 
 // The rotation a head output stands for: Exp(w), R(q / |q|), the
-// Gram-Schmidt rotation of (a1, a2), the rotation nearest to M, or the
-// rotation of the three highest-scoring bins' centres (the lowest index wins
-// a tie).
+// Gram-Schmidt rotation of (a1, a2), the rotation nearest to M (SVD; the
+// matrix Fisher mode), or the rotation of the three highest-scoring bins'
+// centres (the lowest index wins a tie).
 so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred);
 
 // The output of a parameterisation that stands for R (the MSE target):
-// Log(R), q(R) with w >= 0, R's first two columns, R row-major, or scores
+// Log(R), q(R) with w >= 0, R's first two columns, R row-major (SVD, matrix
+// Fisher), or scores
 // 1 at R's bins and 0 elsewhere; NumOutputs(param) entries.
 void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
                       double* output);

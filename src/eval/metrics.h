@@ -51,6 +51,9 @@ struct PosePrediction {
   int class_id = -1;
   so3::Mat3<double> rotation = so3::Mat3<double>::Identity();
   SourceLocation source;
+  // A predicted distribution's matrix Fisher parameter A (rotation = its
+  // mode), from a matrix Fisher head: distribution_metrics.h.
+  std::optional<so3::Mat3<double>> fisher_parameter;
 };
 
 // The ground-truth rotation of one test object, same conventions.

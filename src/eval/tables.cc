@@ -123,6 +123,31 @@ std::string ResultsMarkdown(const std::vector<NamedReport>& runs) {
     out << "\n\\* mean over the categories present only (not all 12 have "
            "samples), not comparable with the paper's mean.\n";
   }
+  bool any_distribution = false;
+  for (const NamedReport& run : runs)
+    any_distribution = any_distribution || run.distribution.has_value();
+  if (any_distribution) {
+    out << "\n### Predicted distributions (matrix Fisher heads; means over "
+           "the categories)\n\n"
+           "| run | log-likelihood (nats vs uniform) |";
+    for (double mass : kCredibleMasses)
+      out << " inside " << Format(100 * mass, 0) << "% region |";
+    out << " spread (deg) |\n|---|---:|";
+    for (size_t m = 0; m < kCredibleMasses.size(); ++m) out << "---:|";
+    out << "---:|\n";
+    for (const NamedReport& run : runs) {
+      if (!run.distribution) continue;
+      const DistributionReport& d = *run.distribution;
+      out << "| " << MarkdownEscape(run.name) << " | "
+          << Format(d.mean_log_likelihood, 2) << " |";
+      for (double f : d.mean_fraction_inside)
+        out << " " << Format(f, 3) << " |";
+      out << " " << Format(d.mean_spread_deg, 1) << " |\n";
+    }
+    out << "\nA calibrated distribution has each credible region's mass of "
+           "the truths inside it (fewer: over-confident); the spread is the "
+           "median angle between the distribution's draws and its mode.\n";
+  }
   return out.str();
 }
 
@@ -140,6 +165,35 @@ std::string ResultsCsv(const std::vector<NamedReport>& runs) {
       }
       table.AddRow(fields);
     }
+  }
+  // Distribution runs: one row per distribution metric.
+  for (const NamedReport& run : runs) {
+    if (!run.distribution) continue;
+    const DistributionReport& d = *run.distribution;
+    auto add = [&](const std::string& metric, auto category_value,
+                   double mean) {
+      std::vector<std::string> fields = {metric, run.name};
+      for (int c = 0; c < kNumCategories; ++c) {
+        fields.push_back(
+            d.categories[c] ? Format(category_value(*d.categories[c]), 6) : "");
+      }
+      fields.push_back(Format(mean, 6));
+      table.AddRow(fields);
+    };
+    add(
+        "LogLikelihood",
+        [](const CategoryDistribution& c) { return c.mean_log_likelihood; },
+        d.mean_log_likelihood);
+    for (size_t m = 0; m < kCredibleMasses.size(); ++m) {
+      add(
+          "Inside" + Format(100 * kCredibleMasses[m], 0),
+          [m](const CategoryDistribution& c) { return c.fraction_inside[m]; },
+          d.mean_fraction_inside[m]);
+    }
+    add(
+        "SpreadDeg",
+        [](const CategoryDistribution& c) { return c.median_spread_deg; },
+        d.mean_spread_deg);
   }
   return table.text();
 }
@@ -190,6 +244,33 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
           {"acc_pi18", category->accuracy_pi18}};
     }
     entry["per_category"] = per_category;
+    if (run.distribution) {
+      const DistributionReport& d = *run.distribution;
+      nlohmann::json masses = nlohmann::json::array();
+      for (double mass : kCredibleMasses) masses.push_back(mass);
+      nlohmann::json distribution = {
+          {"kind", "matrix_fisher"},
+          {"draws_per_object", d.draws},
+          {"credible_masses", masses},
+          {"mean_log_likelihood", d.mean_log_likelihood},
+          {"mean_fraction_inside", d.mean_fraction_inside},
+          {"mean_spread_deg", d.mean_spread_deg}};
+      nlohmann::json per;
+      for (int c = 0; c < kNumCategories; ++c) {
+        const auto& category = d.categories[c];
+        if (!category) {
+          per[data::Pascal3dClasses()[c]] = nullptr;
+          continue;
+        }
+        per[data::Pascal3dClasses()[c]] = {
+            {"count", category->count},
+            {"mean_log_likelihood", category->mean_log_likelihood},
+            {"fraction_inside", category->fraction_inside},
+            {"median_spread_deg", category->median_spread_deg}};
+      }
+      distribution["per_category"] = per;
+      entry["distribution"] = distribution;
+    }
     json_runs.push_back(entry);
   }
   root["runs"] = json_runs;

@@ -7,16 +7,28 @@
 #ifndef POSEREG_SRC_EVAL_TABLES_H_
 #define POSEREG_SRC_EVAL_TABLES_H_
 
+#include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
+#include "src/eval/distribution_metrics.h"
 #include "src/eval/metrics.h"
 
 namespace posereg::eval {
 
 struct NamedReport {
+  NamedReport() = default;
+  NamedReport(std::string run_name, EvalReport run_report,
+              std::optional<DistributionReport> run_distribution = {})
+      : name(std::move(run_name)),
+        report(std::move(run_report)),
+        distribution(std::move(run_distribution)) {}
+
   std::string name;  // row label, e.g. "fc6 + Ceres L-BFGS"
   EvalReport report;
+  // Runs whose predictions are distributions (matrix Fisher heads).
+  std::optional<DistributionReport> distribution;
 };
 
 // Short column names used in the paper's tables (aero, bike, ..., tv).

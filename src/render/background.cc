@@ -9,7 +9,7 @@
 namespace posereg::render {
 namespace {
 
-cv::Scalar RandomColour(Random* rng) {
+cv::Scalar RandomColour(util::Random* rng) {
   // Muted colours dominate real clutter; some saturated ones.
   const double grey = rng->Uniform(20, 230);
   const double sat = rng->Bernoulli(0.3) ? 120 : 50;
@@ -20,8 +20,8 @@ cv::Scalar RandomColour(Random* rng) {
 
 }  // namespace
 
-void DrawRandomShape(cv::Mat* image, Random* rng, const cv::Scalar& colour,
-                     double scale) {
+void DrawRandomShape(cv::Mat* image, util::Random* rng,
+                     const cv::Scalar& colour, double scale) {
   const int w = image->cols, h = image->rows;
   const cv::Point centre(rng->Int(w), rng->Int(h));
   const double size = scale * std::max(w, h) * rng->Uniform(0.05, 0.4);
@@ -94,13 +94,13 @@ bool BackgroundSource::LoadPhotoFiles(std::vector<std::string> files,
   return true;
 }
 
-cv::Mat BackgroundSource::Make(int width, int height, Random* rng) const {
+cv::Mat BackgroundSource::Make(int width, int height, util::Random* rng) const {
   return photos_ ? MakeFromPhoto(width, height, rng)
                  : MakeProcedural(width, height, rng);
 }
 
 cv::Mat BackgroundSource::MakeFromPhoto(int width, int height,
-                                        Random* rng) const {
+                                        util::Random* rng) const {
   // Every draw takes the same random numbers whatever the photo, so that
   // the rest of the sample's stream does not depend on the photo's size.
   const int index = rng->Int(photos_->size());
@@ -165,7 +165,7 @@ cv::Mat BackgroundSource::MakeFromPhoto(int width, int height,
 }
 
 cv::Mat BackgroundSource::MakeProcedural(int width, int height,
-                                         Random* rng) const {
+                                         util::Random* rng) const {
   // 1. Low-frequency colour field: a small random grid upsampled smoothly,
   //    on top of a linear gradient.
   const int grid = rng->Int(2, 6);

@@ -13,7 +13,7 @@
 #include <vector>
 
 #include "src/render/photo_library.h"
-#include "src/render/random.h"
+#include "src/util/random.h"
 
 namespace posereg::render {
 
@@ -44,7 +44,7 @@ class BackgroundSource {
 
   // A width x height background, CV_32FC3, RGB in [0, 1]. Depends only on
   // the generator's state and the photo list (not on what is cached).
-  cv::Mat Make(int width, int height, Random* rng) const;
+  cv::Mat Make(int width, int height, util::Random* rng) const;
 
   bool uses_photos() const { return photos_ != nullptr; }
   int photo_count() const { return photos_ ? photos_->size() : 0; }
@@ -52,8 +52,8 @@ class BackgroundSource {
   const PhotoLibrary* photos() const { return photos_.get(); }
 
  private:
-  cv::Mat MakeProcedural(int width, int height, Random* rng) const;
-  cv::Mat MakeFromPhoto(int width, int height, Random* rng) const;
+  cv::Mat MakeProcedural(int width, int height, util::Random* rng) const;
+  cv::Mat MakeFromPhoto(int width, int height, util::Random* rng) const;
 
   BackgroundOptions options_;
   // Shared, so that a copy of the source shares the decoded photos.
@@ -62,8 +62,8 @@ class BackgroundSource {
 
 // Draws random clutter shapes into an 8-bit RGB image (also used for
 // occluders).
-void DrawRandomShape(cv::Mat* image, Random* rng, const cv::Scalar& colour,
-                     double scale);
+void DrawRandomShape(cv::Mat* image, util::Random* rng,
+                     const cv::Scalar& colour, double scale);
 
 }  // namespace posereg::render
 

@@ -201,9 +201,9 @@ bool PlanRenderJobs(const RenderDatasetOptions& o, std::vector<RenderJob>* jobs,
                (e.source_id.empty() ? number : e.source_id);
       if (!seen.insert(std::to_string(e.class_id) + job.id).second)
         job.id += std::string("_") + number;  // duplicate ids in the list
-      job.sample_seed = DeriveSeed({o.seed, split_hash, 0x5A3Full,
-                                    static_cast<uint64_t>(e.class_id),
-                                    static_cast<uint64_t>(row)});
+      job.sample_seed = util::DeriveSeed({o.seed, split_hash, 0x5A3Full,
+                                          static_cast<uint64_t>(e.class_id),
+                                          static_cast<uint64_t>(row)});
       jobs->push_back(job);
     }
     if (jobs->empty()) {
@@ -219,14 +219,14 @@ bool PlanRenderJobs(const RenderDatasetOptions& o, std::vector<RenderJob>* jobs,
       std::snprintf(number, sizeof(number), "%06d", k);
       job.id = o.split + "_" + o.source + "_" + data::Pascal3dClasses()[c] +
                "_" + number;
-      Random pose_rng(
-          DeriveSeed({o.seed, split_hash, 0x9053ull, static_cast<uint64_t>(c),
-                      static_cast<uint64_t>(k)}));
+      util::Random pose_rng(util::DeriveSeed({o.seed, split_hash, 0x9053ull,
+                                              static_cast<uint64_t>(c),
+                                              static_cast<uint64_t>(k)}));
       job.pose = SamplePose(o.sampler, c, &pose_rng);
       job.label_pose = AnnotatedPose(c, job.pose);
-      job.sample_seed =
-          DeriveSeed({o.seed, split_hash, 0x5A3Full, static_cast<uint64_t>(c),
-                      static_cast<uint64_t>(k)});
+      job.sample_seed = util::DeriveSeed({o.seed, split_hash, 0x5A3Full,
+                                          static_cast<uint64_t>(c),
+                                          static_cast<uint64_t>(k)});
       jobs->push_back(job);
     }
   }

@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
-#include "src/render/random.h"
+#include "src/util/random.h"
 
 namespace posereg::render {
 namespace {
@@ -81,7 +81,7 @@ void AddWheel(Mesh* mesh, const Vector3d& centre, double radius,
 }
 
 // ---------------------------------------------------------------- aeroplane
-Mesh MakeAeroplane(Random* rng, int instance) {
+Mesh MakeAeroplane(util::Random* rng, int instance) {
   Mesh m;
   const int body = m.AddPart("fuselage", Material::kPaint);
   const int wing_part = m.AddPart("wing", Material::kTrim);
@@ -195,7 +195,7 @@ Mesh MakeAeroplane(Random* rng, int instance) {
 }
 
 // ------------------------------------------------------------------ bicycle
-Mesh MakeBicycle(Random* rng, int instance) {
+Mesh MakeBicycle(util::Random* rng, int instance) {
   Mesh m;
   const int frame = m.AddPart("frame", Material::kPaint);
   const int tyre = m.AddPart("tyre", Material::kRubber);
@@ -275,7 +275,7 @@ Mesh MakeBicycle(Random* rng, int instance) {
 }
 
 // --------------------------------------------------------------------- boat
-Mesh MakeBoat(Random* rng, int instance) {
+Mesh MakeBoat(util::Random* rng, int instance) {
   Mesh m;
   const int hull = m.AddPart("hull", Material::kPaint);
   const int deck = m.AddPart("cabin", Material::kTrim);
@@ -377,7 +377,7 @@ Mesh MakeBoat(Random* rng, int instance) {
 }
 
 // ------------------------------------------------------------------- bottle
-Mesh MakeBottle(Random* rng, int instance) {
+Mesh MakeBottle(util::Random* rng, int instance) {
   Mesh m;
   const int body = m.AddPart("body", Material::kGlass);
   const int label = m.AddPart("label", Material::kTrim);
@@ -429,7 +429,7 @@ Mesh MakeBottle(Random* rng, int instance) {
 }
 
 // ---------------------------------------------------------------------- bus
-Mesh MakeBus(Random* rng, int instance) {
+Mesh MakeBus(util::Random* rng, int instance) {
   Mesh m;
   const int body = m.AddPart("body", Material::kPaint);
   const int glass = m.AddPart("windows", Material::kGlass);
@@ -501,7 +501,7 @@ Mesh MakeBus(Random* rng, int instance) {
 }
 
 // ---------------------------------------------------------------------- car
-Mesh MakeCar(Random* rng, int instance) {
+Mesh MakeCar(util::Random* rng, int instance) {
   Mesh m;
   const int body = m.AddPart("body", Material::kPaint);
   const int glass = m.AddPart("windows", Material::kGlass);
@@ -618,7 +618,7 @@ Mesh MakeCar(Random* rng, int instance) {
 }
 
 // -------------------------------------------------------------------- chair
-Mesh MakeChair(Random* rng, int instance) {
+Mesh MakeChair(util::Random* rng, int instance) {
   Mesh m;
   const int frame = m.AddPart("frame", Material::kWood);
   const int seat_part = m.AddPart("seat", Material::kFabric);
@@ -689,7 +689,7 @@ Mesh MakeChair(Random* rng, int instance) {
 }
 
 // -------------------------------------------------------------- diningtable
-Mesh MakeDiningTable(Random* rng, int instance) {
+Mesh MakeDiningTable(util::Random* rng, int instance) {
   Mesh m;
   const int top_part = m.AddPart("top", Material::kWood);
   const int leg_part = m.AddPart("legs", Material::kTrim);
@@ -766,7 +766,7 @@ Mesh MakeDiningTable(Random* rng, int instance) {
 }
 
 // ---------------------------------------------------------------- motorbike
-Mesh MakeMotorbike(Random* rng, int instance) {
+Mesh MakeMotorbike(util::Random* rng, int instance) {
   Mesh m;
   const int body = m.AddPart("body", Material::kPaint);
   const int tyre = m.AddPart("tyre", Material::kRubber);
@@ -824,7 +824,7 @@ Mesh MakeMotorbike(Random* rng, int instance) {
 }
 
 // --------------------------------------------------------------------- sofa
-Mesh MakeSofa(Random* rng, int instance) {
+Mesh MakeSofa(util::Random* rng, int instance) {
   Mesh m;
   const int fabric = m.AddPart("upholstery", Material::kPaint);
   const int cushion = m.AddPart("cushions", Material::kFabric);
@@ -877,7 +877,7 @@ Mesh MakeSofa(Random* rng, int instance) {
 }
 
 // -------------------------------------------------------------------- train
-Mesh MakeTrain(Random* rng, int instance) {
+Mesh MakeTrain(util::Random* rng, int instance) {
   Mesh m;
   const int body = m.AddPart("body", Material::kPaint);
   const int glass = m.AddPart("windows", Material::kGlass);
@@ -967,7 +967,7 @@ Mesh MakeTrain(Random* rng, int instance) {
 }
 
 // ---------------------------------------------------------------- tvmonitor
-Mesh MakeTvMonitor(Random* rng, int instance) {
+Mesh MakeTvMonitor(util::Random* rng, int instance) {
   Mesh m;
   const int frame = m.AddPart("bezel", Material::kPaint);
   const int screen = m.AddPart("screen", Material::kGlass);
@@ -1029,8 +1029,9 @@ void NormalizeMesh(Mesh* mesh) {
 Mesh MakeProceduralCad(int class_id, int instance, uint64_t seed) {
   // Body styles cycle with the instance index (instances 0..k-1 cover all
   // k styles); proportions come from the generator.
-  Random rng(DeriveSeed({seed, 0xCAD, static_cast<uint64_t>(class_id),
-                         static_cast<uint64_t>(instance)}));
+  util::Random rng(
+      util::DeriveSeed({seed, 0xCAD, static_cast<uint64_t>(class_id),
+                        static_cast<uint64_t>(instance)}));
   Mesh mesh;
   switch (class_id) {
     case 0:

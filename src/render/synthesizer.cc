@@ -52,7 +52,7 @@ Eigen::Vector3f Hsv(double h, double s, double v) {
   return Eigen::Vector3f(r, g, b);
 }
 
-Eigen::Vector3d RandomUnit(Random* rng) {
+Eigen::Vector3d RandomUnit(util::Random* rng) {
   for (;;) {
     Eigen::Vector3d v(rng->Uniform(-1, 1), rng->Uniform(-1, 1),
                       rng->Uniform(-1, 1));
@@ -74,7 +74,7 @@ Workspace& ThreadWorkspace() {
 }
 
 // An occluder: a filled shape around a point inside the object's box.
-void DrawOccluder(cv::Mat* mask, Random* rng,
+void DrawOccluder(cv::Mat* mask, util::Random* rng,
                   const std::array<double, 4>& box) {
   const double bw = box[2] - box[0] + 1, bh = box[3] - box[1] + 1;
   const cv::Point centre(static_cast<int>(box[0] - 1 + rng->Uniform() * bw),
@@ -161,7 +161,7 @@ RenderView Synthesizer::ViewFromAnnotation(const data::Viewpoint& viewpoint,
 }
 
 ShadingModel Synthesizer::RandomShading(int class_id, const Mesh& mesh,
-                                        Random* rng) const {
+                                        util::Random* rng) const {
   ShadingModel s;
   const size_t parts = mesh.parts.size();
   s.part_albedo.resize(parts);
@@ -258,7 +258,7 @@ ShadingModel Synthesizer::RandomShading(int class_id, const Mesh& mesh,
 
 SynthSample Synthesizer::Render(int class_id, const PoseDegrees& pose,
                                 uint64_t sample_seed) const {
-  Random rng(sample_seed);
+  util::Random rng(sample_seed);
   const std::vector<Mesh>& instances = cad_.at(class_id);
   const int cad_index = rng.Int(static_cast<int>(instances.size()));
   const Mesh& mesh = instances[cad_index];

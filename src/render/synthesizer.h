@@ -75,7 +75,8 @@ class Synthesizer {
                                        int width, int height);
 
  private:
-  ShadingModel RandomShading(int class_id, const Mesh& mesh, Random* rng) const;
+  ShadingModel RandomShading(int class_id, const Mesh& mesh,
+                             util::Random* rng) const;
 
   std::vector<std::vector<Mesh>> cad_;
   const BackgroundSource* backgrounds_;

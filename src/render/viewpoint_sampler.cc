@@ -120,7 +120,7 @@ ClassPrior PriorFor(int class_id) {
   }
 }
 
-double TruncatedNormal(Random* rng, double mean, double sd, double lo,
+double TruncatedNormal(util::Random* rng, double mean, double sd, double lo,
                        double hi) {
   for (int attempt = 0; attempt < 64; ++attempt) {
     const double x = rng->Normal(mean, sd);
@@ -174,7 +174,7 @@ PoseDegrees CanonicalPose(PoseDegrees pose) {
   return pose;
 }
 
-PoseDegrees SamplePose(SamplerKind kind, int class_id, Random* rng) {
+PoseDegrees SamplePose(SamplerKind kind, int class_id, util::Random* rng) {
   PoseDegrees pose;
   if (kind == SamplerKind::kUniform) {
     pose.azimuth = rng->Uniform(0, 360);

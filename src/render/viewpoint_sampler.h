@@ -17,7 +17,7 @@
 #include <string>
 #include <vector>
 
-#include "src/render/random.h"
+#include "src/util/random.h"
 
 namespace posereg::render {
 
@@ -33,7 +33,7 @@ enum class SamplerKind { kReal, kUniform };
 bool ParseSamplerKind(const std::string& name, SamplerKind* kind);
 const char* SamplerKindName(SamplerKind kind);
 
-PoseDegrees SamplePose(SamplerKind kind, int class_id, Random* rng);
+PoseDegrees SamplePose(SamplerKind kind, int class_id, util::Random* rng);
 
 // Brings angles into the PASCAL3D+ ranges: azimuth [0, 360), elevation and
 // theta in (-180, 180] (elevation is then clamped to [-90, 90]).

@@ -61,13 +61,23 @@ std::vector<eval::PosePrediction> PredictCacheWithHeads(
       throw std::runtime_error(heads_path + ": no head for class '" +
                                class_name + "'");
     const ClassData data = GatherClass(cache, static_cast<int32_t>(c));
-    const auto predicted = PredictRotations(head, heads.representation,
-                                            data.data.features, rows.size());
+    const bool distribution =
+        cost_functions::IsProbabilistic(heads.representation);
+    std::vector<double> outputs;
+    const auto predicted =
+        PredictRotations(head, heads.representation, data.data.features,
+                         rows.size(), 1024, distribution ? &outputs : nullptr);
     for (size_t k = 0; k < rows.size(); ++k) {
       eval::PosePrediction& p = predictions[rows[k]];
       p.sample_id = cache.sample_ids[rows[k]];
       p.class_id = ids[c];
       p.rotation = predicted[k];
+      if (distribution) {
+        // The matrix Fisher parameter A, row-major.
+        p.fisher_parameter =
+            Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+                outputs.data() + 9 * k);
+      }
       p.source = {heads_path, static_cast<int>(rows[k] + 1)};
     }
   }

@@ -275,6 +275,15 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     cost_functions::HeadLoss::Parse(o.loss, &training_loss, error);
     // Heads and the feature network cut at the heads' layer.
     HeadSet heads = LoadHeads(o.heads);
+    if (training_loss.kind == cost_functions::HeadLoss::Kind::kLogRobust &&
+        cost_functions::HasOwnTrainingLoss(heads.representation)) {
+      *error = "finetune: --finetune_loss=" + o.loss +
+               " needs a Log residual; " + o.heads + " holds " +
+               cost_functions::RotationParamName(heads.representation) +
+               " heads, which train with their own loss "
+               "(--finetune_loss=geodesic)";
+      return false;
+    }
     network::ModelMetadata metadata;
     std::unique_ptr<network::Network> features =
         network::LoadModel(o.model, heads.feature_layer, error, &metadata);

@@ -47,8 +47,17 @@ std::vector<eval::PosePrediction> FuseMirrorPredictions(
     const std::vector<MirrorPair>& pairs) {
   std::vector<eval::PosePrediction> fused = DirectRows(predictions, pairs);
   for (size_t k = 0; k < pairs.size(); ++k) {
-    fused[k].rotation = FuseWithMirror(predictions[pairs[k].direct].rotation,
-                                       predictions[pairs[k].mirrored].rotation);
+    const eval::PosePrediction& direct = predictions[pairs[k].direct];
+    const eval::PosePrediction& mirrored = predictions[pairs[k].mirrored];
+    if (direct.fisher_parameter && mirrored.fisher_parameter) {
+      const Eigen::Matrix3d A = *direct.fisher_parameter +
+                                so3::FlipRotation(*mirrored.fisher_parameter);
+      fused[k].fisher_parameter = A;
+      fused[k].rotation = so3::ProjectToRotation(A);
+      continue;
+    }
+    fused[k].fisher_parameter.reset();
+    fused[k].rotation = FuseWithMirror(direct.rotation, mirrored.rotation);
   }
   return fused;
 }

@@ -51,7 +51,11 @@ std::vector<Row> DirectRows(const std::vector<Row>& all,
 
 // Flip test-time augmentation of a cache's predictions: one prediction per
 // pair, the direct sample's with its rotation fused with the mirror's
-// (FuseWithMirror).
+// (FuseWithMirror). Predicted matrix Fisher distributions fuse by their
+// product instead: p(R | A1) p(FlipRotation(R) | A2) is proportional to
+// p(R | A1 + D A2 D) with D = diag(-1, 1, 1) (tr(A2^T D R D) =
+// tr((D A2 D)^T R); D A2 D is FlipRotation's sign pattern applied to A2), so
+// the fused parameter is A1 + FlipRotation(A2) and the rotation its mode.
 std::vector<eval::PosePrediction> FuseMirrorPredictions(
     const std::vector<eval::PosePrediction>& predictions,
     const std::vector<MirrorPair>& pairs);

@@ -756,20 +756,24 @@ util::OptionError FitOptions::Check() const {
   }
   if (!stage1 && !stage2)
     return Error{"", "both stages are disabled: nothing to train"};
-  if (cost_functions::IsClassification(representation)) {
-    // Every loss of a classification head is its cross-entropy, which has
-    // no Log residual for Levenberg-Marquardt or the robust log losses.
+  if (cost_functions::HasOwnTrainingLoss(representation)) {
+    // A classification head's every loss is its cross-entropy, a matrix
+    // Fisher head's its negative log-likelihood: neither is an angle of a
+    // Log residual, which Levenberg-Marquardt and the robust log losses
+    // need.
+    const std::string name = cost_functions::RotationParamName(representation);
+    const std::string own_loss =
+        cost_functions::IsClassification(representation)
+            ? "its cross-entropy"
+            : "its negative log-likelihood";
     if (solver == Solver::kCeresLm)
-      return Error{
-          "solver",
-          ": ceres_lm needs a Log residual; fit " +
-              std::string(cost_functions::RotationParamName(representation)) +
-              " heads with ceres_lbfgs, adam or sgd"};
+      return Error{"solver", ": ceres_lm needs a Log residual; fit " + name +
+                                 " heads with ceres_lbfgs, adam or sgd"};
     if (stage2_loss.kind == HeadLoss::Kind::kLogRobust)
-      return Error{"loss",
-                   ": " + stage2_loss.ToString() +
-                       " needs a Log residual; a classification head "
-                       "trains with its cross-entropy (--loss=geodesic)"};
+      return Error{"loss", ": " + stage2_loss.ToString() +
+                               " needs a Log residual; a " + name +
+                               " head trains with " + own_loss +
+                               " (--loss=geodesic)"};
   }
   if (batch_size < 2)
     return Error{"batch_size", " must be at least 2 (BatchNorm), got " +
@@ -929,9 +933,11 @@ ClassData GatherRows(const features::FeatureCache& cache,
 std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
                                               RotationParam param,
                                               const float* features, int64_t n,
-                                              int chunk_size) {
+                                              int chunk_size,
+                                              std::vector<double>* outputs) {
   const int64_t d = head->input_shape().NumElements();
   const int m = cost_functions::NumOutputs(param);
+  if (outputs != nullptr) outputs->resize(n * m);
   const bool was_training = head->training();
   head->SetTraining(false);
   std::vector<Eigen::Matrix3d> out(n);
@@ -944,6 +950,8 @@ std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
       double o[cost_functions::kMaxOutputs];
       for (int j = 0; j < m; ++j) o[j] = y.data()[i * m + j];
       out[begin + i] = cost_functions::OutputToRotation(param, o);
+      if (outputs != nullptr)
+        std::copy_n(o, m, outputs->data() + (begin + i) * m);
     }
   }
   head->SetTraining(was_training);

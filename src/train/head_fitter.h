@@ -207,10 +207,13 @@ struct HoldoutSplit {
 HoldoutSplit SplitBySource(const features::FeatureCache& cache,
                            int32_t class_id, double fraction, uint64_t seed);
 
-// Head predictions (inference mode) for N feature rows, as rotations.
+// Head predictions (inference mode) for N feature rows, as rotations; with
+// `outputs`, also the raw outputs (N x NumOutputs(param), row-major), e.g.
+// a matrix Fisher head's distribution parameters.
 std::vector<Eigen::Matrix3d> PredictRotations(
     network::Network* head, cost_functions::RotationParam param,
-    const float* features, int64_t n, int chunk_size = 1024);
+    const float* features, int64_t n, int chunk_size = 1024,
+    std::vector<double>* outputs = nullptr);
 
 // MedErr and Acc@pi/6 (src/eval/metrics.h) of a head (inference mode) on a
 // class's rows.

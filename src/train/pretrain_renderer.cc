@@ -5,8 +5,8 @@
 
 #include "src/eval/metrics.h"
 #include "src/render/procedural_cad.h"
-#include "src/render/random.h"
 #include "src/render/viewpoint_sampler.h"
+#include "src/util/random.h"
 
 namespace posereg::train {
 
@@ -36,7 +36,7 @@ bool PretrainRenderer::LoadBackgrounds(std::string* error) {
 
 int PretrainRenderer::Render(uint64_t seed, int balanced_class, bool augment,
                              cv::Mat* crop) const {
-  render::Random rng(seed);
+  util::Random rng(seed);
   const int class_id =
       balanced_class >= 0 ? balanced_class : rng.Int(eval::kNumCategories);
   const render::SamplerKind kind = rng.Bernoulli(options_.uniform_fraction)

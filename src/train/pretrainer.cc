@@ -438,12 +438,12 @@ bool SaveTrainedModel(const PretrainOptions& o, network::Network& net,
 uint64_t PretrainSeed(std::initializer_list<uint64_t> values) {
   // h <- SplitMix64(h ^ v): the finaliser is a bijection, so for a fixed
   // prefix distinct values give distinct seeds, and prefixes collide only by
-  // chance (2^-64). (render::DeriveSeed's shift-xor accumulation loses bits
+  // chance (2^-64). (util::DeriveSeed's shift-xor accumulation loses bits
   // and maps e.g. 16 x 12800 (epoch, index) pairs to ~14k distinct seeds.)
   uint64_t h = 0x243F6A8885A308D3ull;
   for (uint64_t v : values) {
     uint64_t state = h ^ v;
-    h = render::SplitMix64(&state);
+    h = util::SplitMix64(&state);
   }
   return h;
 }

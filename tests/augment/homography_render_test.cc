@@ -16,8 +16,8 @@
 #include "src/augment/crop.h"
 #include "src/augment/jitter.h"
 #include "src/render/procedural_cad.h"
-#include "src/render/random.h"
 #include "src/render/rasterizer.h"
+#include "src/util/random.h"
 
 namespace posereg::augment {
 namespace {
@@ -26,8 +26,7 @@ constexpr double kDeg = 3.14159265358979323846 / 180.0;
 constexpr int kImageSide = 256;
 constexpr int kCropSide = 128;
 
-render::ShadingModel TestShading(const render::Mesh& mesh,
-                                 render::Random* rng) {
+render::ShadingModel TestShading(const render::Mesh& mesh, util::Random* rng) {
   render::ShadingModel s;
   for (size_t part = 0; part < mesh.parts.size(); ++part) {
     // One draw per statement: argument evaluation order is unspecified.
@@ -71,7 +70,7 @@ double MaskedMae(const cv::Mat& a, const cv::Mat& b, const cv::Mat& mask) {
 
 TEST(AzimuthHomographyRenderTest, WarpedCropIsCloserToTheReRenderedCrop) {
   constexpr int kObjects = 24;  // two of each of the 12 classes
-  render::Random rng(20261213);
+  util::Random rng(20261213);
   CropOptions crop;
   crop.output_size = kCropSide;
   crop.context_padding = 0.1;

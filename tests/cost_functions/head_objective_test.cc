@@ -71,12 +71,14 @@ std::vector<HeadLoss> AllLossKinds() {
 void ExpectGradientMatchesCentralDifferences(double l2) {
   std::vector<RotationParam> params(std::begin(kRotationParams),
                                     std::end(kRotationParams));
-  params.push_back(RotationParam::kBins24);  // its cross-entropy
+  params.push_back(RotationParam::kBins24);        // its cross-entropy
+  params.push_back(RotationParam::kMatrixFisher);  // its likelihood
   for (RotationParam param : params) {
     for (const HeadLoss& loss : AllLossKinds()) {
-      // A classification head's losses are its cross-entropy (the log
-      // losses need a Log residual, which it has not).
-      if (IsClassification(param) && loss.kind == HeadLoss::Kind::kLogRobust)
+      // A classification head's losses are its cross-entropy, a matrix
+      // Fisher head's its likelihood (and the MSE warm start): no log
+      // losses.
+      if (HasOwnTrainingLoss(param) && loss.kind == HeadLoss::Kind::kLogRobust)
         continue;
       Fixture<double> f = MakeFixture<double>(param, 3);
       HeadObjectiveT<double> objective(f.head.get(), param, &f.data, 5);

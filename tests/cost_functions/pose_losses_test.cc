@@ -77,6 +77,8 @@ const double* Prediction(const Case& c, RotationParam param) {
     case RotationParam::kBins24:
     case RotationParam::kBins360:
       break;  // ClassificationTest below
+    case RotationParam::kMatrixFisher:
+      break;  // MatrixFisherTest below
   }
   return nullptr;
 }
@@ -99,6 +101,7 @@ double ExpectedLoss(const Case& c, RotationParam param, PoseLoss loss,
     case RotationParam::kSvd:
     case RotationParam::kBins24:  // not reached: ClassificationTest below
     case RotationParam::kBins360:
+    case RotationParam::kMatrixFisher:  // MatrixFisherTest below
       break;
   }
   if (loss == PoseLoss::kGeodesic) return c.offset.norm();
@@ -563,6 +566,70 @@ TEST(ClassificationTest, EveryScoreVectorGivesARotationAndTiesGoLow) {
                BinCentreRotation(NumBins(param), 0, 0, 0))
                   .norm(),
               1e-12);
+  }
+}
+
+// Matrix Fisher heads: the loss is a negative log-likelihood, so two
+// truths under one A differ by tr(A^T (R2 - R1)) whatever log c is (log c
+// itself is checked against an integration over SO(3) in
+// tests/so3/matrix_fisher_test.cc); A = 0 (uniform) scores 0; the MSE kind
+// is the SVD head's; decoding is the mode, the rotation nearest to A.
+TEST(MatrixFisherTest, LossIsTheNegativeLogLikelihood) {
+  std::mt19937 rng(21);
+  std::normal_distribution<double> normal;
+  const RotationParam param = RotationParam::kMatrixFisher;
+  EXPECT_EQ(NumOutputs(param), 9);
+  EXPECT_TRUE(IsProbabilistic(param) && HasOwnTrainingLoss(param));
+  for (int trial = 0; trial < 20; ++trial) {
+    double a[9];
+    for (double& v : a) v = 4 * normal(rng);
+    const Mat3d A =
+        Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(a);
+    const Mat3d R1 = RandomRotation(&rng), R2 = RandomRotation(&rng);
+    const double l1 =
+        PoseLossAndGradient(param, PoseLoss::kGeodesic, a, R1, nullptr);
+    const double l2 =
+        PoseLossAndGradient(param, PoseLoss::kGeodesic, a, R2, nullptr);
+    EXPECT_NEAR(l1 - l2, A.cwiseProduct(R2 - R1).sum(), 1e-10);
+    double mse = 0;
+    for (int k = 0; k < 9; ++k) mse += std::pow(a[k] - R1(k / 3, k % 3), 2);
+    EXPECT_NEAR(PoseLossAndGradient(param, PoseLoss::kMse, a, R1, nullptr), mse,
+                1e-12);
+    const Mat3d mode = OutputToRotation(param, a);
+    EXPECT_LT((mode - OutputToRotation(RotationParam::kSvd, a)).norm(), 1e-12);
+    EXPECT_LT((mode.transpose() * mode - Mat3d::Identity()).norm(), 1e-9);
+    EXPECT_NEAR(mode.determinant(), 1.0, 1e-9);
+    // The mode is the most likely rotation.
+    EXPECT_LE(PoseLossAndGradient(param, PoseLoss::kGeodesic, a,
+                                  RotationTarget(mode), nullptr),
+              std::min(l1, l2));
+  }
+  const double zero[9] = {};
+  EXPECT_EQ(PoseLossAndGradient(param, PoseLoss::kGeodesic, zero,
+                                RotationTarget(Mat3d::Identity()), nullptr),
+            0.0);
+}
+
+TEST(MatrixFisherTest, GradientMatchesCentralDifferences) {
+  std::mt19937 rng(22);
+  std::normal_distribution<double> normal;
+  const RotationParam param = RotationParam::kMatrixFisher;
+  for (double scale : {1e-4, 0.5, 5.0, 60.0}) {
+    SCOPED_TRACE(scale);
+    for (PoseLoss loss : {PoseLoss::kGeodesic, PoseLoss::kMse}) {
+      double a[9], gradient[9];
+      for (double& v : a) v = scale * normal(rng);
+      const RotationTarget R(RandomRotation(&rng));
+      PoseLossAndGradient(param, loss, a, R, gradient);
+      const std::vector<double> numeric = CentralDifferences(
+          [&](const double* x) {
+            return PoseLossAndGradient(param, loss, x, R, nullptr);
+          },
+          a, 9, 1e-6 * (1 + scale));
+      for (int k = 0; k < 9; ++k)
+        EXPECT_NEAR(gradient[k], numeric[k], 1e-6 * (1 + std::abs(numeric[k])))
+            << k;
+    }
   }
 }
 

@@ -165,7 +165,7 @@ TEST(PhotoBackgrounds, CacheBoundDoesNotChangeTheBackgrounds) {
   // 600 x 450 -> 597 x 448 RGB.
   EXPECT_EQ(all.photos()->cached_bytes(), 6 * 597 * 448 * 3);
   for (uint64_t seed = 0; seed < 40; ++seed) {
-    Random a(seed), b(seed);
+    util::Random a(seed), b(seed);
     const cv::Mat x = all.Make(64, 48, &a), y = bounded.Make(64, 48, &b);
     ASSERT_EQ(cv::norm(x, y, cv::NORM_INF), 0) << "seed " << seed;
     EXPECT_EQ(a.Next(), b.Next()) << "same draws taken, seed " << seed;
@@ -235,7 +235,7 @@ TEST(PhotoBackgrounds, RandomCropsOfThePhotoMirroredHalfTheTime) {
   int blue_left = 0, both = 0;
   const int draws = 200;
   for (int seed = 0; seed < draws; ++seed) {
-    Random rng(seed);
+    util::Random rng(seed);
     const cv::Mat b = source.Make(32, 32, &rng);
     ASSERT_EQ(b.type(), CV_32FC3);
     ASSERT_EQ(b.size(), cv::Size(32, 32));
@@ -272,7 +272,7 @@ TEST(PhotoBackgrounds, JitterChangesBrightnessAndColourPerDraw) {
   // Mean grey and the red / blue balance of each draw.
   std::vector<double> grey, balance;
   for (int seed = 0; seed < 100; ++seed) {
-    Random a(seed), b(seed);
+    util::Random a(seed), b(seed);
     const cv::Scalar m = cv::mean(jittered.Make(24, 24, &a));
     grey.push_back((m[0] + m[1] + m[2]) / 3);
     balance.push_back(std::log(m[0] / m[2]));

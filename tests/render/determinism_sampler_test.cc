@@ -141,7 +141,7 @@ TEST(RenderResume, ASetIsResumedOnlyWithItsOwnSettings) {
 }
 
 TEST(ViewpointSampler, RealPriorsArePascalLike) {
-  Random rng(3);
+  util::Random rng(3);
   const int n = 4000;
   for (int c = 0; c < 12; ++c) {
     int low_elevation = 0, small_theta = 0, frontal = 0;
@@ -169,7 +169,7 @@ TEST(ViewpointSampler, RealPriorsArePascalLike) {
 }
 
 TEST(ViewpointSampler, UniformCoversWideRanges) {
-  Random rng(4);
+  util::Random rng(4);
   int quadrant[4] = {0, 0, 0, 0};
   double min_el = 90, max_el = -90, max_theta = 0;
   for (int k = 0; k < 4000; ++k) {

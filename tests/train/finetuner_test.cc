@@ -43,10 +43,12 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
   std::vector<RotationParam> params(std::begin(cost_functions::kRotationParams),
                                     std::end(cost_functions::kRotationParams));
   params.push_back(RotationParam::kBins24);
+  params.push_back(RotationParam::kMatrixFisher);
   for (const char* loss_name : {"geodesic", "log:cauchy:0.3"})
     for (RotationParam param : params) {
-      // A classification head has one loss, its cross-entropy.
-      if (cost_functions::IsClassification(param) &&
+      // A classification head has one loss, its cross-entropy; a matrix
+      // Fisher head its negative log-likelihood.
+      if (cost_functions::HasOwnTrainingLoss(param) &&
           std::string(loss_name) != "geodesic")
         continue;
       SCOPED_TRACE(cost_functions::RotationParamName(param) + std::string(" ") +

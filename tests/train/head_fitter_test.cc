@@ -108,7 +108,10 @@ INSTANTIATE_TEST_SUITE_P(
         SolverCase{Solver::kAdam, RotationParam::kSixD},
         SolverCase{Solver::kAdam, RotationParam::kSvd},
         SolverCase{Solver::kSgd, RotationParam::kSixD},
-        SolverCase{Solver::kSgd, RotationParam::kSvd}),
+        SolverCase{Solver::kSgd, RotationParam::kSvd},
+        SolverCase{Solver::kCeresLbfgs, RotationParam::kMatrixFisher},
+        SolverCase{Solver::kAdam, RotationParam::kMatrixFisher},
+        SolverCase{Solver::kSgd, RotationParam::kMatrixFisher}),
     SolverCaseName);
 
 class ClassificationFitTest : public ::testing::TestWithParam<SolverCase> {};
@@ -156,22 +159,27 @@ INSTANTIATE_TEST_SUITE_P(
     SolverCaseName);
 
 // Levenberg-Marquardt and the log losses need a Log residual, which a
-// classification head does not have: one clear error each.
+// classification head does not have, and a matrix Fisher head does not
+// train on (its loss is its likelihood): one clear error each.
 TEST(ClassificationFitTest, LevenbergMarquardtAndLogLossesAreRefused) {
-  FitOptions o = SmallHead(Solver::kCeresLm, RotationParam::kBins24);
-  util::OptionError error = o.Check();
-  EXPECT_EQ(error.field, "solver");
-  EXPECT_NE(error.problem.find("ceres_lm needs a Log residual"),
-            std::string::npos)
-      << error.problem;
-  o.solver = Solver::kCeresLbfgs;
-  std::string parse_error;
-  ASSERT_TRUE(cost_functions::HeadLoss::Parse("log:cauchy:0.2", &o.stage2_loss,
-                                              &parse_error));
-  error = o.Check();
-  EXPECT_EQ(error.field, "loss");
-  o.stage2_loss = cost_functions::HeadLoss();
-  EXPECT_TRUE(o.Check().ok());
+  for (RotationParam param :
+       {RotationParam::kBins24, RotationParam::kMatrixFisher}) {
+    SCOPED_TRACE(cost_functions::RotationParamName(param));
+    FitOptions o = SmallHead(Solver::kCeresLm, param);
+    util::OptionError error = o.Check();
+    EXPECT_EQ(error.field, "solver");
+    EXPECT_NE(error.problem.find("ceres_lm needs a Log residual"),
+              std::string::npos)
+        << error.problem;
+    o.solver = Solver::kCeresLbfgs;
+    std::string parse_error;
+    ASSERT_TRUE(cost_functions::HeadLoss::Parse("log:cauchy:0.2",
+                                                &o.stage2_loss, &parse_error));
+    error = o.Check();
+    EXPECT_EQ(error.field, "loss");
+    o.stage2_loss = cost_functions::HeadLoss();
+    EXPECT_TRUE(o.Check().ok());
+  }
 }
 
 // All parameters and BatchNorm buffers of two heads, bit for bit.

@@ -1,16 +1,16 @@
-// A small deterministic random generator for the renderer. The standard
+// A small deterministic random generator (the renderer, sampling). The standard
 // library's distributions are implementation-defined, so the renderer draws
 // everything from this one (xoshiro256** seeded through SplitMix64) to make
 // a dataset depend only on --seed, on any platform and thread count: every
 // image has its own generator seeded by DeriveSeed(seed, class, index).
-#ifndef POSEREG_SRC_RENDER_RANDOM_H_
-#define POSEREG_SRC_RENDER_RANDOM_H_
+#ifndef POSEREG_SRC_UTIL_RANDOM_H_
+#define POSEREG_SRC_UTIL_RANDOM_H_
 
 #include <cmath>
 #include <cstdint>
 #include <initializer_list>
 
-namespace posereg::render {
+namespace posereg::util {
 
 inline uint64_t SplitMix64(uint64_t* state) {
   uint64_t z = (*state += 0x9E3779B97F4A7C15ull);
@@ -71,6 +71,6 @@ class Random {
   uint64_t state_[4];
 };
 
-}  // namespace posereg::render
+}  // namespace posereg::util
 
-#endif  // POSEREG_SRC_RENDER_RANDOM_H_
+#endif  // POSEREG_SRC_UTIL_RANDOM_H_

@@ -1,0 +1,114 @@
+#include "src/eval/distribution_metrics.h"
+
+#include <glog/logging.h>
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+#include <unordered_map>
+
+#include "src/so3/matrix_fisher.h"
+#include "src/util/random.h"
+
+namespace posereg::eval {
+
+CredibleLevel EstimateCredibleLevel(const so3::Mat3<double>& parameter,
+                                    const so3::Mat3<double>& truth, int draws,
+                                    uint64_t seed, uint64_t index) {
+  CHECK_GT(draws, 0);
+  const so3::MatrixFisherSampler sampler(parameter);
+  const so3::Mat3<double> mode = so3::MatrixFisherMode(sampler.svd());
+  util::Random generator(util::DeriveSeed({seed, index}));
+  const double truth_score = parameter.cwiseProduct(truth).sum();
+  int above = 0;
+  thread_local std::vector<double> angles;  // reused across calls
+  angles.resize(draws);
+  for (int k = 0; k < draws; ++k) {
+    const so3::Mat3<double> R = sampler.Draw(&generator);
+    if (parameter.cwiseProduct(R).sum() > truth_score) ++above;
+    angles[k] = GeodesicErrorDegrees(mode, R);
+  }
+  CredibleLevel out;
+  out.level = static_cast<double>(above) / draws;
+  out.median_spread_deg = Median(angles);
+  return out;
+}
+
+DistributionReport EvaluateDistributions(
+    const std::vector<DistributionSample>& samples, int draws, uint64_t seed) {
+  const int64_t n = static_cast<int64_t>(samples.size());
+  std::vector<double> log_likelihood(n);
+  std::vector<CredibleLevel> levels(n);
+#pragma omp parallel for schedule(dynamic, 16)
+  for (int64_t i = 0; i < n; ++i) {
+    log_likelihood[i] =
+        so3::MatrixFisherLogDensity(samples[i].parameter, samples[i].truth);
+    levels[i] = EstimateCredibleLevel(samples[i].parameter, samples[i].truth,
+                                      draws, seed, static_cast<uint64_t>(i));
+  }
+
+  DistributionReport report;
+  report.draws = draws;
+  std::array<std::vector<int64_t>, kNumCategories> rows;
+  for (int64_t i = 0; i < n; ++i) {
+    CHECK(samples[i].class_id >= 0 && samples[i].class_id < kNumCategories)
+        << "class id " << samples[i].class_id;
+    rows[samples[i].class_id].push_back(i);
+  }
+  int present = 0;
+  for (int c = 0; c < kNumCategories; ++c) {
+    if (rows[c].empty()) continue;
+    CategoryDistribution category;
+    category.count = static_cast<int>(rows[c].size());
+    std::vector<double> spreads;
+    for (int64_t i : rows[c]) {
+      category.mean_log_likelihood += log_likelihood[i];
+      for (size_t m = 0; m < kCredibleMasses.size(); ++m) {
+        if (levels[i].level < kCredibleMasses[m])
+          category.fraction_inside[m] += 1;
+      }
+      spreads.push_back(levels[i].median_spread_deg);
+    }
+    category.mean_log_likelihood /= category.count;
+    for (double& f : category.fraction_inside) f /= category.count;
+    category.median_spread_deg = Median(spreads);
+
+    report.mean_log_likelihood += category.mean_log_likelihood;
+    for (size_t m = 0; m < kCredibleMasses.size(); ++m)
+      report.mean_fraction_inside[m] += category.fraction_inside[m];
+    report.mean_spread_deg += category.median_spread_deg;
+    report.categories[c] = category;
+    ++present;
+  }
+  if (present > 0) {
+    report.mean_log_likelihood /= present;
+    for (double& f : report.mean_fraction_inside) f /= present;
+    report.mean_spread_deg /= present;
+  }
+  return report;
+}
+
+std::optional<DistributionReport> EvaluatePredictedDistributions(
+    const std::vector<PosePrediction>& predictions,
+    const std::vector<PoseGroundTruth>& ground_truth, int draws,
+    uint64_t seed) {
+  if (predictions.empty()) return std::nullopt;
+  for (const PosePrediction& p : predictions) {
+    if (!p.fisher_parameter.has_value()) return std::nullopt;
+  }
+  const std::optional<std::string> problem =
+      CheckPredictionsMatch(predictions, ground_truth);
+  CHECK(!problem.has_value()) << *problem;
+  std::unordered_map<std::string, const PosePrediction*> by_id;
+  by_id.reserve(predictions.size());
+  for (const PosePrediction& p : predictions) by_id[p.sample_id] = &p;
+  std::vector<DistributionSample> samples;
+  samples.reserve(ground_truth.size());
+  for (const PoseGroundTruth& gt : ground_truth) {
+    samples.push_back(
+        {gt.class_id, *by_id.at(gt.sample_id)->fisher_parameter, gt.rotation});
+  }
+  return EvaluateDistributions(samples, draws, seed);
+}
+
+}  // namespace posereg::eval
