@@ -6,6 +6,7 @@
 
 #include "src/features/synthetic_cache.h"
 #include "src/so3/distance.h"
+#include "src/so3/matrix_fisher.h"
 #include "src/so3/pascal3d_camera.h"
 #include "src/so3/rotation.h"
 
@@ -74,6 +75,44 @@ TEST(FlipTtaTest,
     EXPECT_LT(so3::GeodesicDistance(fused, midpoint), 1e-6)
         << "trial " << trial;
   }
+}
+
+// Matrix Fisher predictions fuse by the product of the two densities: the
+// fused parameter is A1 + FlipRotation(A2), checked through the density
+// itself (log p(R | A1) + log p(FlipRotation(R) | A2) - log p(R | fused) is
+// the same constant for every R), and the rotation is its mode.
+TEST(FlipTtaTest, DistributionsFuseByTheirProduct) {
+  std::mt19937 rng(4);
+  std::vector<eval::PosePrediction> predictions(2);
+  predictions[0].sample_id = "a";
+  predictions[1].sample_id = "a_f";
+  const Eigen::Matrix3d A1 = 20 * RandomRotation(&rng),
+                        A2 = 12 * RandomRotation(&rng);
+  predictions[0].fisher_parameter = A1;
+  predictions[1].fisher_parameter = A2;
+  const std::vector<eval::PosePrediction> fused =
+      FuseMirrorPredictions(predictions, {{0, 1}});
+  ASSERT_EQ(fused.size(), 1u);
+  ASSERT_TRUE(fused[0].fisher_parameter.has_value());
+  const Eigen::Matrix3d& A = *fused[0].fisher_parameter;
+  double constant = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const Eigen::Matrix3d R = RandomRotation(&rng);
+    const double difference =
+        so3::MatrixFisherLogDensity(A1, R) +
+        so3::MatrixFisherLogDensity(A2, so3::FlipRotation(R)) -
+        so3::MatrixFisherLogDensity(A, R);
+    if (trial == 0) constant = difference;
+    EXPECT_NEAR(difference, constant, 1e-9);
+  }
+  EXPECT_LT(
+      so3::GeodesicDistance(fused[0].rotation,
+                            so3::MatrixFisherMode(so3::ComputeProperSvd(A))),
+      1e-9);
+  // Without distributions the rotations are averaged and none is kept.
+  predictions[1].fisher_parameter.reset();
+  EXPECT_FALSE(
+      FuseMirrorPredictions(predictions, {{0, 1}})[0].fisher_parameter);
 }
 
 }  // namespace
