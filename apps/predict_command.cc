@@ -305,6 +305,14 @@ int RunPredict(int argc, char** argv) {
     j["theta"] = p.theta_deg;
     j["direct_rotation"] = MatrixJson(p.direct);
     if (flip_tta) j["mirrored_rotation"] = MatrixJson(p.mirrored);
+    if (p.fisher_parameter) {
+      j["distribution"] = {
+          {"kind", "matrix_fisher"},
+          {"parameter", MatrixJson(*p.fisher_parameter)},
+          {"concentration",
+           {p.concentration(0), p.concentration(1), p.concentration(2)}},
+          {"spread_deg", p.spread_deg}};
+    }
     j["feature_layer"] = predictor->heads().feature_layer;
     j["crop"] = {{"context_padding", crop.context_padding},
                  {"resize", augment::ResizeModeName(crop.resize)},
@@ -331,6 +339,13 @@ int RunPredict(int argc, char** argv) {
   std::printf("azimuth:   %.6f deg\n", p.azimuth_deg);
   std::printf("elevation: %.6f deg\n", p.elevation_deg);
   std::printf("theta:     %.6f deg\n", p.theta_deg);
+  if (p.fisher_parameter) {
+    std::printf(
+        "distribution: matrix Fisher, concentration %.3f %.3f %.3f, median "
+        "spread about the mode %.3f deg\n",
+        p.concentration(0), p.concentration(1), p.concentration(2),
+        p.spread_deg);
+  }
   if (!cmd.draw.empty()) {
     std::printf("drawn: %s\n", cmd.draw.c_str());
   }

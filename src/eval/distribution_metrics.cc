@@ -34,6 +34,14 @@ CredibleLevel EstimateCredibleLevel(const so3::Mat3<double>& parameter,
   return out;
 }
 
+double MedianSpreadDegrees(const so3::Mat3<double>& parameter, int draws,
+                           uint64_t seed) {
+  const so3::Mat3<double> mode =
+      so3::MatrixFisherMode(so3::ComputeProperSvd(parameter));
+  return EstimateCredibleLevel(parameter, mode, draws, seed, 0)
+      .median_spread_deg;
+}
+
 DistributionReport EvaluateDistributions(
     const std::vector<DistributionSample>& samples, int draws, uint64_t seed) {
   const int64_t n = static_cast<int64_t>(samples.size());

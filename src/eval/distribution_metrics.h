@@ -63,6 +63,11 @@ struct CredibleLevel {
 CredibleLevel EstimateCredibleLevel(const so3::Mat3<double>& parameter,
                                     const so3::Mat3<double>& truth, int draws,
                                     uint64_t seed, uint64_t index);
+// The spread alone: the median angle (degrees) between `draws` draws of
+// p(. | A) and its mode.
+double MedianSpreadDegrees(const so3::Mat3<double>& parameter,
+                           int draws = kDefaultDistributionDraws,
+                           uint64_t seed = 1);
 
 // The report over samples of valid class ids (0..11); OpenMP over samples.
 DistributionReport EvaluateDistributions(

@@ -11,8 +11,10 @@
 
 #include "src/augment/jitter.h"
 #include "src/data/pascal3d_types.h"
+#include "src/eval/distribution_metrics.h"
 #include "src/features/object_sampler.h"
 #include "src/so3/distance.h"
+#include "src/so3/matrix_fisher.h"
 #include "src/so3/pascal3d_camera.h"
 #include "src/so3/rotation.h"
 #include "src/train/flip_tta.h"
@@ -323,13 +325,14 @@ const float* Predictor::Features(const std::vector<cv::Mat>& crops) {
   return features_.data();
 }
 
-Eigen::Matrix3d Predictor::HeadRotation(int head_index, const float* feature) {
+Eigen::Matrix3d Predictor::HeadRotation(int head_index, const float* feature,
+                                        std::vector<double>* outputs) {
   CHECK(head_index >= 0 && head_index < static_cast<int>(heads_.heads.size()) &&
         heads_.heads[head_index])
       << "no head " << head_index;
   ScopedThreads threads(threads_);
   return PredictRotations(heads_.heads[head_index].get(), heads_.representation,
-                          feature, 1)[0];
+                          feature, 1, 1, outputs)[0];
 }
 
 bool Predictor::Predict(const cv::Mat& image, const augment::Box& box,
@@ -347,16 +350,34 @@ bool Predictor::Predict(const cv::Mat& image, const augment::Box& box,
   Prediction p;
   p.class_name = class_name;
   p.flip_tta = flip_tta;
-  p.direct = HeadRotation(head, features);
+  const bool distribution =
+      cost_functions::IsProbabilistic(heads_.representation);
+  using RowMajor = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+  std::vector<double> outputs;
+  p.direct = HeadRotation(head, features, distribution ? &outputs : nullptr);
   p.rotation = p.direct;
+  if (distribution)
+    p.fisher_parameter = Eigen::Map<const RowMajor>(outputs.data());
   if (flip_tta) {
-    p.mirrored = HeadRotation(head, features + feature_dim_);
-    try {
-      p.rotation = FuseWithMirror(p.direct, p.mirrored);
-    } catch (const std::exception& e) {
-      *error = e.what();
-      return false;
+    p.mirrored = HeadRotation(head, features + feature_dim_,
+                              distribution ? &outputs : nullptr);
+    if (distribution) {
+      // The product of the two distributions (src/train/flip_tta.h).
+      *p.fisher_parameter += so3::FlipRotation(
+          Eigen::Matrix3d(Eigen::Map<const RowMajor>(outputs.data())));
+      p.rotation = so3::ProjectToRotation(*p.fisher_parameter);
+    } else {
+      try {
+        p.rotation = FuseWithMirror(p.direct, p.mirrored);
+      } catch (const std::exception& e) {
+        *error = e.what();
+        return false;
+      }
     }
+  }
+  if (distribution) {
+    p.concentration = so3::ComputeProperSvd(*p.fisher_parameter).s;
+    p.spread_deg = eval::MedianSpreadDegrees(*p.fisher_parameter);
   }
   const so3::ViewAngles<double> view = so3::RotationToViewpoint(p.rotation);
   p.azimuth_deg = so3::RadToDeg(view.azimuth);

@@ -38,6 +38,7 @@
 #include <Eigen/Core>
 #include <memory>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -82,6 +83,14 @@ struct Prediction {
   // On the mirrored crop, in the mirror image's frame (flip TTA only);
   // FlipRotation(mirrored) is its mapped-back prediction.
   Eigen::Matrix3d mirrored = Eigen::Matrix3d::Identity();
+  // Matrix Fisher heads: the predicted distribution's parameter A (with flip
+  // TTA the product of the two crops' distributions, A1 + FlipRotation(A2);
+  // rotation is its mode), its proper singular values (the concentration;
+  // so3::ComputeProperSvd) and the median angle of its draws about the mode
+  // (eval::MedianSpreadDegrees).
+  std::optional<Eigen::Matrix3d> fisher_parameter;
+  Eigen::Vector3d concentration = Eigen::Vector3d::Zero();
+  double spread_deg = 0;
 };
 
 class Predictor {
@@ -114,8 +123,10 @@ class Predictor {
   // Features of 1 or 2 crops, row-major [crops.size(), feature_dim()]; the
   // pointer is valid until the next call.
   const float* Features(const std::vector<cv::Mat>& crops);
-  // The head's rotation for one feature row.
-  Eigen::Matrix3d HeadRotation(int head_index, const float* feature);
+  // The head's rotation for one feature row; with `outputs`, also its raw
+  // outputs (NumOutputs(heads().representation) entries).
+  Eigen::Matrix3d HeadRotation(int head_index, const float* feature,
+                               std::vector<double>* outputs = nullptr);
 
   const HeadSet& heads() const { return heads_; }
   const augment::CropOptions& crop_options() const { return crop_; }

@@ -30,6 +30,7 @@
 #include "src/features/feature_cache.h"
 #include "src/render/dataset_generator.h"
 #include "src/so3/distance.h"
+#include "src/so3/matrix_fisher.h"
 #include "src/so3/pascal3d_camera.h"
 #include "src/so3/rotation.h"
 #include "src/train/flip_tta.h"
@@ -127,6 +128,8 @@ class PredictorTest : public ::testing::Test {
                     cost_functions::RotationParam::kSvd, 1024);
     SaveRandomHeads(BinsHeads(), {"car", "chair"}, {},
                     cost_functions::RotationParam::kBins24, 1024);
+    SaveRandomHeads(FisherHeads(), {"car", "chair"}, {},
+                    cost_functions::RotationParam::kMatrixFisher, 1024);
   }
   static void TearDownTestSuite() {
     delete root_dir_;  // removes the directory
@@ -160,6 +163,7 @@ class PredictorTest : public ::testing::Test {
   static std::string SixDHeads() { return *root_ + "/heads_6d.h5"; }
   static std::string SvdHeads() { return *root_ + "/heads_svd.h5"; }
   static std::string BinsHeads() { return *root_ + "/heads_bins24.h5"; }
+  static std::string FisherHeads() { return *root_ + "/heads_fisher.h5"; }
 
   // The dataset's objects by sample id.
   static std::map<std::string, data::ObjectSample> Objects() {
@@ -289,6 +293,54 @@ TEST_F(PredictorTest, SixDAndSvdHeadsToo) {
 // from the cached features.
 TEST_F(PredictorTest, ClassificationHeadsToo) {
   ExpectPredictionsEqualCache(BinsHeads(), Cache(), augment::CropOptions());
+}
+
+// A matrix Fisher head's prediction is its distribution's mode, from the
+// image as from the cached features, with the distribution itself: its
+// parameter is the head's output, the concentration its proper singular
+// values; with flip TTA the parameter is the product's, A1 +
+// FlipRotation(A2), and the rotation its mode.
+TEST_F(PredictorTest, MatrixFisherHeadsGiveTheirDistribution) {
+  ExpectPredictionsEqualCache(FisherHeads(), Cache(), augment::CropOptions());
+  auto predictor = MakePredictor(FisherHeads());
+  ASSERT_TRUE(predictor);
+  const features::FeatureCache cache = features::ReadFeatureCache(Cache());
+  const auto objects = Objects();
+  const data::ObjectSample& object = objects.at(CacheRowKey(cache, 0));
+  const cv::Mat image = cv::imread(object.image_path, cv::IMREAD_COLOR);
+  const std::string cls = data::Pascal3dClasses()[object.class_id];
+  std::string error;
+  Prediction direct, fused;
+  ASSERT_TRUE(
+      predictor->Predict(image, object.bbox, cls, false, &direct, &error))
+      << error;
+  ASSERT_TRUE(predictor->Predict(image, object.bbox, cls, true, &fused, &error))
+      << error;
+  ASSERT_TRUE(direct.fisher_parameter && fused.fisher_parameter);
+  const int head = predictor->HeadIndex(cls, &error);
+  std::vector<double> outputs;
+  predictor->HeadRotation(head, cache.feature_row(0), &outputs);
+  ASSERT_EQ(outputs.size(), 9u);
+  for (int k = 0; k < 9; ++k)
+    EXPECT_NEAR((*direct.fisher_parameter)(k / 3, k % 3), outputs[k], 1e-4);
+  EXPECT_LT(
+      (direct.concentration - so3::ComputeProperSvd(*direct.fisher_parameter).s)
+          .norm(),
+      1e-12);
+  EXPECT_GT(direct.spread_deg, 0.0);
+  // Fused: A1 + FlipRotation(A2), A2 the mirrored crop's output.
+  const Eigen::Matrix3d A2 = *fused.fisher_parameter - *direct.fisher_parameter;
+  std::vector<double> mirrored_outputs;
+  std::vector<cv::Mat> crops(1);
+  ASSERT_TRUE(
+      predictor->RenderCrop(image, object.bbox, true, &crops[0], &error));
+  predictor->HeadRotation(head, predictor->Features(crops), &mirrored_outputs);
+  for (int k = 0; k < 9; ++k) {
+    EXPECT_NEAR(so3::FlipRotation(A2)(k / 3, k % 3), mirrored_outputs[k], 1e-4);
+  }
+  EXPECT_LT(MaxAbsDifference(fused.rotation,
+                             so3::ProjectToRotation(*fused.fisher_parameter)),
+            1e-12);
 }
 
 TEST_F(PredictorTest, CropSettingsFromTheCacheReproduceItsFeatures) {
