@@ -46,9 +46,11 @@ void AddRepresentationFlag(FlagTable* flags, train::FitOptions* fit) {
               cost_functions::RotationParamName,
               cost_functions::RotationParamNames(),
               "axis_angle (FC 3, pi*tanh), quaternion (FC 4, L2 norm), 6d "
-              "(FC 6, Gram-Schmidt), svd (FC 9, nearest rotation), or the "
+              "(FC 6, Gram-Schmidt), svd (FC 9, nearest rotation), the "
               "classifications bins24 / bins360 (FC 3 x B: azimuth, "
-              "elevation, theta bins, softmax cross-entropy)");
+              "elevation, theta bins, softmax cross-entropy), or "
+              "matrix_fisher (FC 9: a matrix Fisher distribution, "
+              "negative log-likelihood; predicts its mode)");
 }
 
 void AddHiddenFlag(FlagTable* flags, train::FitOptions* fit) {
