@@ -4,8 +4,6 @@
 
 #include <algorithm>
 #include <cmath>
-#include <string>
-#include <unordered_map>
 
 #include "src/so3/matrix_fisher.h"
 #include "src/util/random.h"
@@ -104,17 +102,13 @@ std::optional<DistributionReport> EvaluatePredictedDistributions(
   for (const PosePrediction& p : predictions) {
     if (!p.fisher_parameter.has_value()) return std::nullopt;
   }
-  const std::optional<std::string> problem =
-      CheckPredictionsMatch(predictions, ground_truth);
-  CHECK(!problem.has_value()) << *problem;
-  std::unordered_map<std::string, const PosePrediction*> by_id;
-  by_id.reserve(predictions.size());
-  for (const PosePrediction& p : predictions) by_id[p.sample_id] = &p;
+  const std::vector<const PosePrediction*> matched =
+      PredictionsInGroundTruthOrder(predictions, ground_truth);
   std::vector<DistributionSample> samples;
   samples.reserve(ground_truth.size());
-  for (const PoseGroundTruth& gt : ground_truth) {
-    samples.push_back(
-        {gt.class_id, *by_id.at(gt.sample_id)->fisher_parameter, gt.rotation});
+  for (size_t i = 0; i < ground_truth.size(); ++i) {
+    samples.push_back({ground_truth[i].class_id, *matched[i]->fisher_parameter,
+                       ground_truth[i].rotation});
   }
   return EvaluateDistributions(samples, draws, seed);
 }

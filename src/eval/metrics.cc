@@ -178,22 +178,33 @@ std::optional<std::string> CheckPredictionsMatch(
   return std::nullopt;
 }
 
-EvalReport EvaluatePredictions(
+std::vector<const PosePrediction*> PredictionsInGroundTruthOrder(
     const std::vector<PosePrediction>& predictions,
     const std::vector<PoseGroundTruth>& ground_truth) {
   const std::optional<std::string> problem =
       CheckPredictionsMatch(predictions, ground_truth);
   CHECK(!problem.has_value()) << *problem;
-
   std::unordered_map<std::string, const PosePrediction*> by_id;
   by_id.reserve(predictions.size());
   for (const PosePrediction& p : predictions) by_id[p.sample_id] = &p;
+  std::vector<const PosePrediction*> ordered;
+  ordered.reserve(ground_truth.size());
+  for (const PoseGroundTruth& gt : ground_truth)
+    ordered.push_back(by_id.at(gt.sample_id));
+  return ordered;
+}
 
+EvalReport EvaluatePredictions(
+    const std::vector<PosePrediction>& predictions,
+    const std::vector<PoseGroundTruth>& ground_truth) {
+  const std::vector<const PosePrediction*> matched =
+      PredictionsInGroundTruthOrder(predictions, ground_truth);
   EvalReport report;
   report.samples.reserve(ground_truth.size());
   std::array<std::vector<double>, kNumCategories> errors;
-  for (const PoseGroundTruth& gt : ground_truth) {
-    const PosePrediction& p = *by_id.at(gt.sample_id);
+  for (size_t i = 0; i < ground_truth.size(); ++i) {
+    const PoseGroundTruth& gt = ground_truth[i];
+    const PosePrediction& p = *matched[i];
     SampleError sample;
     sample.sample_id = gt.sample_id;
     sample.class_id = gt.class_id;

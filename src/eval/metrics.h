@@ -138,6 +138,13 @@ std::optional<std::string> CheckPredictionsMatch(
     const std::vector<PosePrediction>& predictions,
     const std::vector<PoseGroundTruth>& ground_truth);
 
+// The prediction of every ground-truth sample (same sample id), in
+// ground-truth order. Precondition: CheckPredictionsMatch(predictions,
+// ground_truth) returns nullopt (checked; a violation aborts).
+std::vector<const PosePrediction*> PredictionsInGroundTruthOrder(
+    const std::vector<PosePrediction>& predictions,
+    const std::vector<PoseGroundTruth>& ground_truth);
+
 // Per-sample errors and per-category metrics. Precondition:
 // CheckPredictionsMatch(predictions, ground_truth) returns nullopt (checked;
 // a violation is a programming error and aborts).

@@ -96,6 +96,19 @@ nlohmann::json JsonNumber(double value) {
   return value;
 }
 
+// {class name: to_json(category) or null} over the 12 categories.
+template <typename Category, typename ToJson>
+nlohmann::json PerCategoryJson(
+    const std::array<std::optional<Category>, kNumCategories>& categories,
+    ToJson to_json) {
+  nlohmann::json out;
+  for (int c = 0; c < kNumCategories; ++c) {
+    out[data::Pascal3dClasses()[c]] =
+        categories[c] ? to_json(*categories[c]) : nlohmann::json(nullptr);
+  }
+  return out;
+}
+
 }  // namespace
 
 const std::vector<std::string>& ShortCategoryNames() {
@@ -230,20 +243,13 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
     entry["mean_med_err_deg"] = JsonNumber(run.report.mean_median_error_deg);
     entry["mean_acc_pi6"] = JsonNumber(run.report.mean_accuracy);
     entry["mean_acc_pi18"] = JsonNumber(run.report.mean_accuracy_pi18);
-    nlohmann::json per_category;
-    for (int c = 0; c < kNumCategories; ++c) {
-      const auto& category = run.report.categories[c];
-      if (!category.has_value()) {
-        per_category[data::Pascal3dClasses()[c]] = nullptr;
-        continue;
-      }
-      per_category[data::Pascal3dClasses()[c]] = {
-          {"count", category->count},
-          {"med_err_deg", category->median_error_deg},
-          {"acc_pi6", category->accuracy},
-          {"acc_pi18", category->accuracy_pi18}};
-    }
-    entry["per_category"] = per_category;
+    entry["per_category"] = PerCategoryJson(
+        run.report.categories, [](const CategoryMetrics& category) {
+          return nlohmann::json{{"count", category.count},
+                                {"med_err_deg", category.median_error_deg},
+                                {"acc_pi6", category.accuracy},
+                                {"acc_pi18", category.accuracy_pi18}};
+        });
     if (run.distribution) {
       const DistributionReport& d = *run.distribution;
       nlohmann::json masses = nlohmann::json::array();
@@ -255,20 +261,14 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
           {"mean_log_likelihood", d.mean_log_likelihood},
           {"mean_fraction_inside", d.mean_fraction_inside},
           {"mean_spread_deg", d.mean_spread_deg}};
-      nlohmann::json per;
-      for (int c = 0; c < kNumCategories; ++c) {
-        const auto& category = d.categories[c];
-        if (!category) {
-          per[data::Pascal3dClasses()[c]] = nullptr;
-          continue;
-        }
-        per[data::Pascal3dClasses()[c]] = {
-            {"count", category->count},
-            {"mean_log_likelihood", category->mean_log_likelihood},
-            {"fraction_inside", category->fraction_inside},
-            {"median_spread_deg", category->median_spread_deg}};
-      }
-      distribution["per_category"] = per;
+      distribution["per_category"] = PerCategoryJson(
+          d.categories, [](const CategoryDistribution& category) {
+            return nlohmann::json{
+                {"count", category.count},
+                {"mean_log_likelihood", category.mean_log_likelihood},
+                {"fraction_inside", category.fraction_inside},
+                {"median_spread_deg", category.median_spread_deg}};
+          });
       entry["distribution"] = distribution;
     }
     json_runs.push_back(entry);
