@@ -127,6 +127,10 @@ void FitCommandOptions::AddFlags(FlagTable* flags) {
   flags->Add("holdout_fraction", &o.holdout_fraction,
              "Without --val_cache: fraction of each category's training "
              "objects (by /source_index) held out for validation (0: none)");
+  flags->Add("calibrate_concentration", &o.calibrate_concentration,
+             "matrix_fisher heads with validation rows: scale the kept "
+             "head's concentration to minimise the validation negative "
+             "log-likelihood (the mode is unchanged)");
   flags->Add("stage1_iterations", &o.stage1_iterations,
              "ceres: iterations of stage 1 (MSE)");
   flags->Add("stage2_iterations", &o.stage2_iterations,

@@ -19,6 +19,7 @@
 #include "network/optimizer.h"
 #include "src/eval/metrics.h"
 #include "src/so3/distance.h"
+#include "src/so3/matrix_fisher.h"
 #include "src/train/fit_log.h"
 #include "src/util/atomic_file.h"
 #include "src/util/csv.h"
@@ -42,6 +43,16 @@ network::ParameterT<float>* RequireParameter(network::Network* head,
   network::ParameterT<float>* p = head->parameter(name);
   CHECK(p != nullptr) << "head has no parameter " << name;
   return p;
+}
+
+// Multiplies the output layer (weights and bias) by `scale`: linear outputs
+// scale with it.
+void ScaleOutputLayer(network::Network* head, double scale) {
+  for (const char* name : {"fc_out.weight", "fc_out.bias"}) {
+    network::ParameterT<float>* p = RequireParameter(head, name);
+    for (int64_t k = 0; k < p->value.size(); ++k)
+      p->value.data()[k] = static_cast<float>(p->value.data()[k] * scale);
+  }
 }
 
 // Output bias at the category's robust mean rotation; output weights scaled
@@ -841,6 +852,7 @@ nlohmann::json FitOptions::ToJson() const {
       {"select_best", select_best},
       {"patience", patience},
       {"holdout_fraction", holdout_fraction},
+      {"calibrate_concentration", calibrate_concentration},
       {"stage1_iterations", stage1_iterations},
       {"stage2_iterations", stage2_iterations},
       {"line_search_direction", line_search_direction},
@@ -955,6 +967,54 @@ std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
     }
   }
   head->SetTraining(was_training);
+  return out;
+}
+
+ConcentrationScale FitConcentrationScale(
+    network::Network* head, const float* features,
+    const std::vector<Eigen::Matrix3d>& rotations, int chunk_size) {
+  const int64_t n = static_cast<int64_t>(rotations.size());
+  CHECK_GT(n, 0);
+  std::vector<double> outputs;
+  PredictRotations(head, RotationParam::kMatrixFisher, features, n, chunk_size,
+                   &outputs);
+  std::vector<Eigen::Vector3d> s(n);
+  std::vector<double> score(n);  // tr(A_i^T R_i)
+  for (int64_t i = 0; i < n; ++i) {
+    const Eigen::Matrix3d A =
+        Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+            outputs.data() + 9 * i);
+    s[i] = so3::ComputeProperSvd(A).s;
+    score[i] = A.cwiseProduct(rotations[i]).sum();
+  }
+  // Mean NLL at tau and its derivative.
+  auto nll = [&](double tau, double* derivative) {
+    double value = 0, slope = 0;
+    for (int64_t i = 0; i < n; ++i) {
+      Eigen::Vector3d gradient;
+      value += so3::MatrixFisherLogNormaliser(tau * s[i], &gradient) -
+               tau * score[i];
+      slope += s[i].dot(gradient) - score[i];
+    }
+    if (derivative) *derivative = slope / n;
+    return value / n;
+  };
+  ConcentrationScale out;
+  out.nll_before = nll(1.0, nullptr);
+  double lo = std::log(1e-3), hi = std::log(1e3), slope = 0;
+  nll(std::exp(lo), &slope);
+  if (slope >= 0) {
+    hi = lo;
+  } else if (nll(std::exp(hi), &slope), slope <= 0) {
+    lo = hi;
+  }
+  for (int iteration = 0; iteration < 60 && hi - lo > 1e-10; ++iteration) {
+    const double mid = 0.5 * (lo + hi);
+    nll(std::exp(mid), &slope);
+    (slope < 0 ? lo : hi) = mid;
+  }
+  out.scale = std::exp(0.5 * (lo + hi));
+  out.nll_after = nll(out.scale, nullptr);
   return out;
 }
 
@@ -1264,6 +1324,34 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
       row.solver = SolverName(options.solver);
       row.stage =
           "selected:weight_decay=" + util::StrFormat("%g", r.weight_decay);
+      row.iteration = r.selected_iteration;
+      row.wall_seconds = r.wall_seconds;
+      row.train_cost = r.final_train_cost;
+      row.val_mederr_deg = r.val_mederr_deg;
+      row.gradient_evaluations = r.gradient_evaluations;
+      log.Write(FitLogFields(row));
+    }
+    if (options.calibrate_concentration && val_ptr &&
+        cost_functions::IsProbabilistic(options.representation)) {
+      const ConcentrationScale tau =
+          FitConcentrationScale(head.get(), val_data.data.features,
+                                val_data.rotations, options.chunk_size);
+      ScaleOutputLayer(head.get(), tau.scale);
+      r.concentration_scale = tau.scale;
+      r.val_nll_before = tau.nll_before;
+      r.val_nll_after = tau.nll_after;
+      r.selection += ", concentration x " + util::StrFormat("%.4g", tau.scale) +
+                     " (validation NLL " +
+                     util::StrFormat("%.4f", tau.nll_before) + " -> " +
+                     util::StrFormat("%.4f", tau.nll_after) + ")";
+      LOG(INFO) << name << ": concentration scaled by " << tau.scale
+                << " on validation: NLL " << tau.nll_before << " -> "
+                << tau.nll_after;
+      IterationRecord row;
+      row.class_name = name;
+      row.solver = SolverName(options.solver);
+      row.stage = "calibrated:concentration_scale=" +
+                  util::StrFormat("%.4g", tau.scale);
       row.iteration = r.selected_iteration;
       row.wall_seconds = r.wall_seconds;
       row.train_cost = r.final_train_cost;

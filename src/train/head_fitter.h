@@ -91,6 +91,13 @@ struct FitOptions {
   bool select_best = true;
   int patience = 10;
   double holdout_fraction = 0.1;
+  // Matrix Fisher heads with validation rows: after the kept iterate is
+  // chosen (by MedErr, which the scale of A does not change), its output
+  // layer is scaled by the tau > 0 that minimises the validation negative
+  // log-likelihood, so that the predicted concentration matches the
+  // validation errors (temperature scaling, Guo et al. 2017; the mode, and
+  // so every point metric, is unchanged). CalibrateConcentration.
+  bool calibrate_concentration = true;
 
   // Ceres solvers.
   int stage1_iterations = 50;
@@ -164,7 +171,27 @@ struct HeadFitResult {
   int selected_iteration = -1;
   std::string selection;    // "best validation MedErr" or "last iterate"
   double weight_decay = 0;  // the kept fit's
+  // Matrix Fisher heads: the concentration's scale (1: not calibrated) and
+  // the mean validation negative log-likelihood before and after it.
+  double concentration_scale = 1;
+  double val_nll_before = 0, val_nll_after = 0;
 };
+
+// A matrix Fisher head's concentration scale: the tau > 0 minimising the
+// mean negative log-likelihood of the n rows' rotations under
+// p(R | tau A_i), A_i the head's outputs. The NLL is convex in tau (log c is
+// a log-partition function), with derivative
+//   mean_i (s_i . d log c / ds (tau s_i) - tr(A_i^T R_i)),
+// increasing in tau; its root is found by bisection on log tau within
+// [1e-3, 1e3] (an end when it has no root there). The head is not changed.
+struct ConcentrationScale {
+  double scale = 1;
+  double nll_before = 0;  // at tau = 1
+  double nll_after = 0;   // at tau = scale
+};
+ConcentrationScale FitConcentrationScale(
+    network::Network* head, const float* features,
+    const std::vector<Eigen::Matrix3d>& rotations, int chunk_size = 1024);
 
 // A trained set of heads, one per class present in the training cache.
 struct HeadSet {

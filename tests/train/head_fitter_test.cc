@@ -12,8 +12,10 @@
 #include <string>
 #include <vector>
 
+#include "src/eval/distribution_metrics.h"
 #include "src/features/synthetic_cache.h"
 #include "src/so3/distance.h"
+#include "src/train/cache_predictions.h"
 #include "src/util/atomic_file.h"
 #include "tests/fixtures/network_difference.h"
 #include "tests/fixtures/scoped_temp_dir.h"
@@ -180,6 +182,56 @@ TEST(ClassificationFitTest, LevenbergMarquardtAndLogLossesAreRefused) {
     o.stage2_loss = cost_functions::HeadLoss();
     EXPECT_TRUE(o.Check().ok());
   }
+}
+
+// A matrix Fisher head's concentration is scaled to the validation
+// likelihood: the validation NLL does not rise, the kept head is at the
+// optimum (a second calibration finds a scale of 1), the mode is unchanged
+// (the validation MedErr measured before the scaling is the kept head's),
+// and on held-out test rows the predicted distributions are roughly
+// calibrated.
+TEST(MatrixFisherFitTest, ConcentrationIsCalibratedOnValidation) {
+  const features::FeatureCache train = Cache(400, 2);
+  const features::FeatureCache val = Cache(200, 3);
+  const features::FeatureCache test = Cache(300, 4);
+  FitOptions o = SmallHead(Solver::kCeresLbfgs, RotationParam::kMatrixFisher);
+  o.hidden = {64, 32};
+  o.stage2_iterations = 150;
+  HeadSet heads;
+  const auto results = FitAllHeads(o, train, &val, &heads);
+  ASSERT_EQ(results.size(), 2u);
+  for (size_t c = 0; c < results.size(); ++c) {
+    const HeadFitResult& r = results[c];
+    SCOPED_TRACE(r.class_name);
+    std::printf("%s: concentration x %.4f, val NLL %.4f -> %.4f\n",
+                r.class_name.c_str(), r.concentration_scale, r.val_nll_before,
+                r.val_nll_after);
+    EXPECT_NE(r.concentration_scale, 1.0);
+    EXPECT_LE(r.val_nll_after, r.val_nll_before + 1e-12);
+    const ClassData val_rows = GatherClass(val, static_cast<int32_t>(c));
+    const ConcentrationScale again = FitConcentrationScale(
+        heads.heads[c].get(), val_rows.data.features, val_rows.rotations);
+    EXPECT_NEAR(again.scale, 1.0, 1e-4);
+    EXPECT_NEAR(again.nll_before, r.val_nll_after, 1e-4);
+    const auto modes =
+        PredictRotations(heads.heads[c].get(), RotationParam::kMatrixFisher,
+                         val_rows.data.features, val_rows.data.num_samples);
+    std::vector<double> errors;
+    for (size_t i = 0; i < modes.size(); ++i)
+      errors.push_back(
+          eval::GeodesicErrorDegrees(modes[i], val_rows.rotations[i]));
+    EXPECT_NEAR(eval::Median(errors), r.val_mederr_deg, 1e-3);
+  }
+  // On test rows, the fraction of truths inside the 80% credible region.
+  const std::vector<eval::PosePrediction> predictions =
+      PredictCacheWithHeads(heads, "heads", test, "test");
+  const auto report = eval::EvaluatePredictedDistributions(
+      predictions, CacheGroundTruth(test, "test"), 300);
+  ASSERT_TRUE(report.has_value());
+  std::printf("test: inside 50%% %.3f, 80%% %.3f, 95%% %.3f\n",
+              report->mean_fraction_inside[0], report->mean_fraction_inside[1],
+              report->mean_fraction_inside[2]);
+  EXPECT_NEAR(report->mean_fraction_inside[1], 0.8, 0.1);
 }
 
 // All parameters and BatchNorm buffers of two heads, bit for bit.
