@@ -42,6 +42,11 @@ Eigen::Matrix3d FuseWithMirror(const Eigen::Matrix3d& direct,
   return result.rotation;
 }
 
+Eigen::Matrix3d FuseDistributionWithMirror(const Eigen::Matrix3d& direct,
+                                           const Eigen::Matrix3d& mirrored) {
+  return direct + so3::FlipRotation(mirrored);
+}
+
 std::vector<eval::PosePrediction> FuseMirrorPredictions(
     const std::vector<eval::PosePrediction>& predictions,
     const std::vector<MirrorPair>& pairs) {
@@ -50,8 +55,8 @@ std::vector<eval::PosePrediction> FuseMirrorPredictions(
     const eval::PosePrediction& direct = predictions[pairs[k].direct];
     const eval::PosePrediction& mirrored = predictions[pairs[k].mirrored];
     if (direct.fisher_parameter && mirrored.fisher_parameter) {
-      const Eigen::Matrix3d A = *direct.fisher_parameter +
-                                so3::FlipRotation(*mirrored.fisher_parameter);
+      const Eigen::Matrix3d A = FuseDistributionWithMirror(
+          *direct.fisher_parameter, *mirrored.fisher_parameter);
       fused[k].fisher_parameter = A;
       fused[k].rotation = so3::ProjectToRotation(A);
       continue;

@@ -49,6 +49,11 @@ std::vector<Row> DirectRows(const std::vector<Row>& all,
   return rows;
 }
 
+// The matrix Fisher parameter of the product p(R | direct)
+// p(FlipRotation(R) | mirrored): direct + FlipRotation(mirrored) (below).
+Eigen::Matrix3d FuseDistributionWithMirror(const Eigen::Matrix3d& direct,
+                                           const Eigen::Matrix3d& mirrored);
+
 // Flip test-time augmentation of a cache's predictions: one prediction per
 // pair, the direct sample's with its rotation fused with the mirror's
 // (FuseWithMirror). Predicted matrix Fisher distributions fuse by their

@@ -362,8 +362,9 @@ bool Predictor::Predict(const cv::Mat& image, const augment::Box& box,
     p.mirrored = HeadRotation(head, features + feature_dim_,
                               distribution ? &outputs : nullptr);
     if (distribution) {
-      // The product of the two distributions (src/train/flip_tta.h).
-      *p.fisher_parameter += so3::FlipRotation(
+      // The product of the two distributions.
+      p.fisher_parameter = FuseDistributionWithMirror(
+          *p.fisher_parameter,
           Eigen::Matrix3d(Eigen::Map<const RowMajor>(outputs.data())));
       p.rotation = so3::ProjectToRotation(*p.fisher_parameter);
     } else {
