@@ -8,6 +8,8 @@
 #include "apps/command.h"
 #include "apps/shared_flags.h"
 #include "apps/stop_signal.h"
+#include "cost_functions/pose_losses.h"
+#include "src/util/csv.h"
 
 namespace posereg::apps {
 
@@ -128,12 +130,21 @@ int RunFinetune(int argc, char** argv) {
   }
   if (!ok) return Fail(error);
   const bool validated = result.num_val_samples > 0;
-  // The training loss is --finetune_loss's (radians for the geodesic);
-  // the validation loss is always the geodesic.
+  // The training loss is --finetune_loss's (radians for the geodesic); the
+  // validation loss is the geodesic, or the heads' own loss for heads that
+  // have one.
+  const bool own_loss =
+      cost_functions::HasOwnTrainingLoss(result.representation);
+  const std::string reported =
+      !own_loss ? "geodesic, rad"
+      : cost_functions::IsClassification(result.representation)
+          ? "cross-entropy"
+          : "negative log-likelihood, nats";
   std::printf(
-      "| epoch | learning rate | train loss (%s) | val loss (geodesic, rad) "
+      "| epoch | learning rate | train loss (%s) | val loss (%s) "
       "| val MedErr (deg) | images/s | seconds |\n",
-      o.loss == "geodesic" ? "geodesic, rad" : o.loss.c_str());
+      o.loss == "geodesic" ? reported.c_str() : o.loss.c_str(),
+      reported.c_str());
   std::printf("|---:|---:|---:|---:|---:|---:|---:|\n");
   if (validated && !result.resumed) {
     std::printf("| 0 | - | - | %.4f | %.2f | - | - |\n",
@@ -153,15 +164,21 @@ int RunFinetune(int argc, char** argv) {
         (o.out_dir + "/finetune.ckpt.h5").c_str());
     return StopRequested() ? 130 : 0;
   }
+  const std::string loss_change =
+      own_loss ? util::StrFormat("weighted %s %.4f -> %.4f", reported.c_str(),
+                                 result.initial_loss, result.final_loss)
+               : util::StrFormat(
+                     "weighted geodesic loss %.4f -> %.4f rad (%.2f -> %.2f "
+                     "deg)",
+                     result.initial_loss, result.final_loss,
+                     result.initial_loss * 57.29577951308232,
+                     result.final_loss * 57.29577951308232);
   std::printf(
-      "%lld objects (%lld skipped); weighted geodesic loss %.4f -> %.4f rad "
-      "(%.2f -> %.2f deg)\n"
+      "%lld objects (%lld skipped); %s\n"
       "%s"
       "fine-tuned features: %s\nfine-tuned heads: %s\n",
       static_cast<long long>(result.num_samples),
-      static_cast<long long>(result.skipped), result.initial_loss,
-      result.final_loss, result.initial_loss * 57.29577951308232,
-      result.final_loss * 57.29577951308232,
+      static_cast<long long>(result.skipped), loss_change.c_str(),
       validated
           ? ("kept the weights of epoch " + std::to_string(result.kept_epoch) +
              " (best validation MedErr)\n")

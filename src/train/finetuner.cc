@@ -451,6 +451,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       result->num_val_samples = static_cast<int64_t>(val_samples.size());
     }
     result->num_samples = static_cast<int64_t>(samples.size());
+    result->representation = heads.representation;
     const int num_heads = static_cast<int>(head_nets.size());
     // w_c = N / (C N_c) of a set of samples (see the header).
     auto class_weights = [num_heads](const std::vector<Sample>& set) {

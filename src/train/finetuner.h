@@ -169,9 +169,15 @@ struct FinetuneResult {
   bool resumed = false;
   int64_t num_samples = 0;  // objects with crops
   int64_t skipped = 0;      // objects without a usable crop
-  // Mean weighted geodesic loss (radians) over the training objects' direct
-  // crops, inference mode: before the first epoch, and at the end (after
-  // the heads' BatchNorm statistics are recomputed).
+  // The heads' parameterisation: the reported losses are geodesic angles
+  // (radians) for a regression, the heads' own loss otherwise (the
+  // cross-entropy of a classification, the negative log-likelihood of a
+  // matrix Fisher head; cost_functions::HasOwnTrainingLoss).
+  cost_functions::RotationParam representation =
+      cost_functions::RotationParam::kAxisAngle;
+  // Mean weighted loss (above) over the training objects' direct crops,
+  // inference mode: before the first epoch, and at the end (after the
+  // heads' BatchNorm statistics are recomputed).
   double initial_loss = 0;
   double final_loss = 0;
   int64_t num_val_samples = 0;
