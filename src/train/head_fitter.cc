@@ -1001,7 +1001,10 @@ ConcentrationScale FitConcentrationScale(
   };
   ConcentrationScale out;
   out.nll_before = nll(1.0, nullptr);
-  double lo = std::log(1e-3), hi = std::log(1e3), slope = 0;
+  // A head kept from the MSE warm start has unit concentration (A near the
+  // truth), where a sharp head needs thousands: the range is wide.
+  double lo = std::log(kMinConcentrationScale),
+         hi = std::log(kMaxConcentrationScale), slope = 0;
   nll(std::exp(lo), &slope);
   if (slope >= 0) {
     hi = lo;
@@ -1015,6 +1018,9 @@ ConcentrationScale FitConcentrationScale(
   }
   out.scale = std::exp(0.5 * (lo + hi));
   out.nll_after = nll(out.scale, nullptr);
+  out.at_bound = hi - lo < 1e-9 &&
+                 (std::abs(lo - std::log(kMinConcentrationScale)) < 1e-9 ||
+                  std::abs(hi - std::log(kMaxConcentrationScale)) < 1e-9);
   return out;
 }
 
@@ -1347,6 +1353,9 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
       LOG(INFO) << name << ": concentration scaled by " << tau.scale
                 << " on validation: NLL " << tau.nll_before << " -> "
                 << tau.nll_after;
+      LOG_IF(WARNING, tau.at_bound)
+          << name << ": the concentration scale is at the end of its range ("
+          << tau.scale << "): the validation likelihood wants it beyond";
       IterationRecord row;
       row.class_name = name;
       row.solver = SolverName(options.solver);

@@ -183,11 +183,15 @@ struct HeadFitResult {
 // a log-partition function), with derivative
 //   mean_i (s_i . d log c / ds (tau s_i) - tr(A_i^T R_i)),
 // increasing in tau; its root is found by bisection on log tau within
-// [1e-3, 1e3] (an end when it has no root there). The head is not changed.
+// [kMinConcentrationScale, kMaxConcentrationScale] (an end, with at_bound,
+// when it has no root there). The head is not changed.
+inline constexpr double kMinConcentrationScale = 1e-6;
+inline constexpr double kMaxConcentrationScale = 1e6;
 struct ConcentrationScale {
   double scale = 1;
   double nll_before = 0;  // at tau = 1
   double nll_after = 0;   // at tau = scale
+  bool at_bound = false;  // the derivative has no root in the range
 };
 ConcentrationScale FitConcentrationScale(
     network::Network* head, const float* features,

@@ -212,6 +212,7 @@ TEST(MatrixFisherFitTest, ConcentrationIsCalibratedOnValidation) {
     const ConcentrationScale again = FitConcentrationScale(
         heads.heads[c].get(), val_rows.data.features, val_rows.rotations);
     EXPECT_NEAR(again.scale, 1.0, 1e-4);
+    EXPECT_FALSE(again.at_bound);
     EXPECT_NEAR(again.nll_before, r.val_nll_after, 1e-4);
     const auto modes =
         PredictRotations(heads.heads[c].get(), RotationParam::kMatrixFisher,
