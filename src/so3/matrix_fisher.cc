@@ -151,9 +151,10 @@ double MatrixFisherLogNormaliser(const Vec3<double>& values,
   // w = 0 and w = 2. The intervals are [0, h], [h, 2h], ..., [1/2, 1] and
   // their mirror images about w = 1, with h = 2^-(levels - 1) the last
   // halving of 1 above 1 / (s1 + 1); on each, 12 Gauss-Legendre nodes
-  // integrate the smooth integrand to about 1e-14 (the nearest singularity
-  // of an interval [h, 2h]'s integrand, at w = 0, bounds the Bernstein
-  // ellipse: rho = 2 + sqrt(3), error ~ rho^-24).
+  // integrate the integrand to about 1e-14. (Beyond w ~ 1 / a it behaves
+  // like (a w)^-1/2, as if singular at w = 0; on [h, 2h] that bounds the
+  // Bernstein ellipse by rho = 2 + sqrt(3), error ~ rho^-24. The fixture
+  // test checks the result to 1e-9.)
   const double finest = 1.0 / (std::abs(s(0)) + 1.0);
   int levels = 1;
   while (std::ldexp(1.0, -levels) > finest && levels < 60) ++levels;
