@@ -100,14 +100,18 @@ int AngleBin(double angle, int bins) {
 
 }  // namespace
 
-void RotationToBins(RotationParam param, const so3::Mat3<double>& R,
-                    int bins[3]) {
+void ViewpointToBins(RotationParam param, const so3::ViewAngles<double>& view,
+                     int bins[3]) {
   const int b = NumBins(param);
   CHECK_GT(b, 0) << RotationParamName(param) << " is not a classification";
-  const so3::ViewAngles<double> v = so3::RotationToViewpoint(R);
-  bins[0] = AngleBin(v.azimuth, b);
-  bins[1] = AngleBin(v.elevation, b);
-  bins[2] = AngleBin(v.theta, b);
+  bins[0] = AngleBin(view.azimuth, b);
+  bins[1] = AngleBin(view.elevation, b);
+  bins[2] = AngleBin(view.theta, b);
+}
+
+void RotationToBins(RotationParam param, const so3::Mat3<double>& R,
+                    int bins[3]) {
+  ViewpointToBins(param, so3::RotationToViewpoint(R), bins);
 }
 
 double BinCrossEntropyLossAndGradient(RotationParam param, const double* pred,
@@ -115,7 +119,7 @@ double BinCrossEntropyLossAndGradient(RotationParam param, const double* pred,
                                       double* gradient) {
   const int b = NumBins(param);
   int truth[3];
-  RotationToBins(param, target.rotation, truth);
+  ViewpointToBins(param, target.viewpoint, truth);
   double loss = 0;
   for (int a = 0; a < 3; ++a) {
     const double* z = pred + a * b;

@@ -18,6 +18,7 @@
 #include <string>
 
 #include "src/so3/distance.h"
+#include "src/so3/pascal3d_camera.h"
 #include "src/so3/rotation.h"
 
 namespace posereg::cost_functions {
@@ -112,18 +113,22 @@ enum class PoseLoss {
   kMse,       // squared Euclidean distance in representation space
 };
 
-// A ground-truth rotation in the three forms the losses need. Implicitly
+// A ground-truth rotation in the forms the losses need. Implicitly
 // constructible from a rotation matrix, so `GeodesicAxisAngleLoss(pred, R)`
 // works; build it once per sample when the loss is evaluated many times.
 struct RotationTarget {
   RotationTarget(const so3::Mat3<double>& R)  // NOLINT: implicit on purpose
       : rotation(R),
         quaternion(so3::RotationToQuaternion(R)),
-        axis_angle(so3::QuaternionToAxisAngle(quaternion)) {}
+        axis_angle(so3::QuaternionToAxisAngle(quaternion)),
+        viewpoint(so3::RotationToViewpoint(R)) {}
 
   so3::Mat3<double> rotation;
   so3::Vec4<double> quaternion;  // unit, canonical sign (w >= 0)
   so3::Vec3<double> axis_angle;  // Log(R), angle in [0, pi]
+  // (azimuth, elevation, theta) of R, radians (so3::RotationToViewpoint):
+  // the classification heads' bins.
+  so3::ViewAngles<double> viewpoint;
 };
 
 // ---------------------------------------------------------------------------
@@ -304,9 +309,12 @@ double BinCrossEntropyLossAndGradient(RotationParam param, const double* pred,
 
 // The bin of each angle (azimuth, elevation, theta) of R, B = NumBins(param)
 // (classification only; see RotationParam). An angle on a bin edge goes to
-// the bin above it, and 2 pi wraps to bin 0.
+// the bin above it, and 2 pi wraps to bin 0. The second form takes the
+// angles themselves (a RotationTarget's viewpoint).
 void RotationToBins(RotationParam param, const so3::Mat3<double>& R,
                     int bins[3]);
+void ViewpointToBins(RotationParam param, const so3::ViewAngles<double>& view,
+                     int bins[3]);
 
 // Dispatches on (param, loss); pred and gradient have NumOutputs(param)
 // entries.

@@ -605,9 +605,10 @@ TEST(MatrixFisherTest, LossIsTheNegativeLogLikelihood) {
               std::min(l1, l2));
   }
   const double zero[9] = {};
-  EXPECT_EQ(PoseLossAndGradient(param, PoseLoss::kGeodesic, zero,
-                                RotationTarget(Mat3d::Identity()), nullptr),
-            0.0);
+  // log c(0) = 0 up to the quadrature's rounding.
+  EXPECT_NEAR(PoseLossAndGradient(param, PoseLoss::kGeodesic, zero,
+                                  RotationTarget(Mat3d::Identity()), nullptr),
+              0.0, 1e-15);
 }
 
 TEST(MatrixFisherTest, GradientMatchesCentralDifferences) {
