@@ -211,7 +211,7 @@ std::optional<std::string> CheckCompareFlags(const CompareCommandOptions& o,
   setup->max_bfgs_parameters = o.max_bfgs_parameters;
   // fit's own check of the settings every run shares (naming fit's flags),
   // before any runs. It is made with the default variant: a solver's own
-  // requirement (ceres_lm needs --hidden) fails that variant's run only.
+  // requirement (ceres_lm needs --hidden) skips that variant only.
   const std::string problem = VariantFit(Variant{"fit"}, *setup).Check();
   if (!problem.empty()) return problem;
   return std::nullopt;
@@ -241,6 +241,15 @@ train::SolverSummary RunVariant(const Variant& v, const CompareSetup& setup,
     s.status = "skipped: the head has " + std::to_string(head_parameters) +
                " parameters (> --max_bfgs_parameters=" +
                std::to_string(setup.max_bfgs_parameters) + ")";
+    std::cout << s.status << std::endl;
+    return s;
+  }
+  // A solver that refuses these settings (ceres_lm for a head without
+  // hidden layers or with a loss of its own, e.g. matrix_fisher) is
+  // reported, not run.
+  if (const std::string refusal = VariantFit(v, setup).Check();
+      !refusal.empty()) {
+    s.status = "skipped: " + refusal;
     std::cout << s.status << std::endl;
     return s;
   }

@@ -174,6 +174,19 @@ TEST_F(CompareCliTest, BadFlagsAreOneClearError) {
       0)
       << out;
   EXPECT_THAT(out, HasSubstr("ceres_bfgs: skipped: the head has"));
+  // A solver that refuses the head type is reported as skipped with fit's
+  // reason, and the others run.
+  EXPECT_EQ(
+      RunCommand("compare --cache=" + dir_ + "/train.h5 --val_cache=" + dir_ +
+                     "/val.h5 --solvers=ceres_lm,ceres_lbfgs "
+                     "--representation=matrix_fisher --hidden=8 "
+                     "--fit_args=--stage2_iterations=5 --out=" +
+                     dir_ + "/refused",
+                 &out),
+      0)
+      << out;
+  EXPECT_THAT(out, HasSubstr("skipped: "));
+  EXPECT_THAT(out, HasSubstr("ceres_lm needs a Log residual"));
 }
 
 }  // namespace
