@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 #include "src/so3/matrix_fisher.h"
 #include "src/util/random.h"
@@ -19,8 +20,7 @@ CredibleLevel EstimateCredibleLevel(const so3::Mat3<double>& parameter,
   util::Random generator(util::DeriveSeed({seed, index}));
   const double truth_score = parameter.cwiseProduct(truth).sum();
   int above = 0;
-  thread_local std::vector<double> angles;  // reused across calls
-  angles.resize(draws);
+  std::vector<double> angles(draws);
   for (int k = 0; k < draws; ++k) {
     const so3::Mat3<double> R = sampler.Draw(&generator);
     if (parameter.cwiseProduct(R).sum() > truth_score) ++above;
@@ -28,7 +28,7 @@ CredibleLevel EstimateCredibleLevel(const so3::Mat3<double>& parameter,
   }
   CredibleLevel out;
   out.level = static_cast<double>(above) / draws;
-  out.median_spread_deg = Median(angles);
+  out.median_spread_deg = Median(std::move(angles));
   return out;
 }
 

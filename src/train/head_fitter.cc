@@ -1005,11 +1005,13 @@ ConcentrationScale FitConcentrationScale(
   // truth), where a sharp head needs thousands: the range is wide.
   double lo = std::log(kMinConcentrationScale),
          hi = std::log(kMaxConcentrationScale), slope = 0;
+  double slope_at_hi = 0;
   nll(std::exp(lo), &slope);
+  nll(std::exp(hi), &slope_at_hi);
   if (slope >= 0) {
-    hi = lo;
-  } else if (nll(std::exp(hi), &slope), slope <= 0) {
-    lo = hi;
+    hi = lo;  // increasing everywhere in the range: the lower end
+  } else if (slope_at_hi <= 0) {
+    lo = hi;  // decreasing everywhere: the upper end
   }
   for (int iteration = 0; iteration < 60 && hi - lo > 1e-10; ++iteration) {
     const double mid = 0.5 * (lo + hi);
