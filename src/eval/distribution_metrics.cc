@@ -17,7 +17,11 @@ CredibleLevel EstimateCredibleLevel(const so3::Mat3<double>& parameter,
   CHECK_GT(draws, 0);
   const so3::MatrixFisherSampler sampler(parameter);
   const so3::Mat3<double> mode = so3::MatrixFisherMode(sampler.svd());
-  util::Random generator(util::DeriveSeed({seed, index}));
+  // Random runs its seed through SplitMix64; seed + index times an odd
+  // constant is one-to-one in the index, so every object has its own
+  // stream (util::DeriveSeed's accumulation maps distinct pairs together
+  // too often, src/train/pretrainer.cc).
+  util::Random generator(seed + index * 0x9E3779B97F4A7C15ull);
   const double truth_score = parameter.cwiseProduct(truth).sum();
   int above = 0;
   std::vector<double> angles(draws);
