@@ -1324,20 +1324,24 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
         if (grid) head = std::move(fresh);
       }
     }
-    if (candidates.size() > 1) {
-      r.selection += ", weight decay " + util::StrFormat("%g", r.weight_decay) +
-                     " of " + std::to_string(candidates.size());
+    // A log row of a step after the fit (the kept head's figures).
+    auto write_summary_row = [&](const std::string& stage) {
       IterationRecord row;
       row.class_name = name;
       row.solver = SolverName(options.solver);
-      row.stage =
-          "selected:weight_decay=" + util::StrFormat("%g", r.weight_decay);
+      row.stage = stage;
       row.iteration = r.selected_iteration;
       row.wall_seconds = r.wall_seconds;
       row.train_cost = r.final_train_cost;
       row.val_mederr_deg = r.val_mederr_deg;
       row.gradient_evaluations = r.gradient_evaluations;
       log.Write(FitLogFields(row));
+    };
+    if (candidates.size() > 1) {
+      r.selection += ", weight decay " + util::StrFormat("%g", r.weight_decay) +
+                     " of " + std::to_string(candidates.size());
+      write_summary_row("selected:weight_decay=" +
+                        util::StrFormat("%g", r.weight_decay));
     }
     if (options.calibrate_concentration && val_ptr &&
         cost_functions::IsProbabilistic(options.representation)) {
@@ -1358,17 +1362,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
       LOG_IF(WARNING, tau.at_bound)
           << name << ": the concentration scale is at the end of its range ("
           << tau.scale << "): the validation likelihood wants it beyond";
-      IterationRecord row;
-      row.class_name = name;
-      row.solver = SolverName(options.solver);
-      row.stage = "calibrated:concentration_scale=" +
-                  util::StrFormat("%.4g", tau.scale);
-      row.iteration = r.selected_iteration;
-      row.wall_seconds = r.wall_seconds;
-      row.train_cost = r.final_train_cost;
-      row.val_mederr_deg = r.val_mederr_deg;
-      row.gradient_evaluations = r.gradient_evaluations;
-      log.Write(FitLogFields(row));
+      write_summary_row("calibrated:concentration_scale=" +
+                        util::StrFormat("%.4g", tau.scale));
     }
     LOG(INFO) << name << ": done in " << r.wall_seconds << " s, train cost "
               << r.final_train_cost
