@@ -126,9 +126,9 @@ void EvaluateHeads(const std::string& heads_path,
   int classes = 0;
   for (size_t c = 0; c < heads.class_names.size(); ++c) {
     if (!heads.heads[c]) continue;
-    const train::ClassData data =
-        train::GatherClass(val, static_cast<int32_t>(c));
+    train::ClassData data = train::GatherClass(val, static_cast<int32_t>(c));
     if (data.data.num_samples == 0) continue;
+    if (heads.PoseBinsOf(c)) data.pose_bins = *heads.PoseBinsOf(c);
     const eval::CategoryMetrics metrics =
         train::EvaluateHead(heads.heads[c].get(), heads.representation, data);
     sum_mederr += metrics.median_error_deg;

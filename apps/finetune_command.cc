@@ -137,9 +137,9 @@ int RunFinetune(int argc, char** argv) {
       cost_functions::HasOwnTrainingLoss(result.representation);
   const std::string reported =
       !own_loss ? "geodesic, rad"
-      : cost_functions::IsClassification(result.representation)
-          ? "cross-entropy"
-          : "negative log-likelihood, nats";
+      : cost_functions::IsProbabilistic(result.representation)
+          ? "negative log-likelihood, nats"
+          : cost_functions::OwnTrainingLossName(result.representation);
   std::printf(
       "| epoch | learning rate | train loss (%s) | val loss (%s) "
       "| val MedErr (deg) | images/s | seconds |\n",

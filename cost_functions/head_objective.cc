@@ -316,6 +316,7 @@ network::PoseOutput PoseOutputOf(RotationParam param) {
       return network::PoseOutput::kSvd;
     case RotationParam::kBins24:
     case RotationParam::kBins360:
+    case RotationParam::kBinDelta24:  // scores and deltas, all linear
       return network::PoseOutput::kScores;
   }
   return network::PoseOutput::kAxisAngle;

@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
+#include <memory>
 
 #include "ceres/jet.h"
 #include "src/so3/matrix_fisher.h"
@@ -64,12 +66,22 @@ const char* RotationParamName(RotationParam param) {
       return "bins360";
     case RotationParam::kMatrixFisher:
       return "matrix_fisher";
+    case RotationParam::kBinDelta24:
+      return "bin_delta24";
   }
   return "?";
 }
 
+const char* OwnTrainingLossName(RotationParam param) {
+  if (IsClassification(param)) return "cross-entropy";
+  if (IsProbabilistic(param)) return "negative log-likelihood";
+  if (IsBinDelta(param)) return "cross-entropy + geodesic";
+  return "geodesic";
+}
+
 const char* RotationParamNames() {
-  return "axis_angle, quaternion, 6d, svd, bins24, bins360, matrix_fisher";
+  return "axis_angle, quaternion, 6d, svd, bins24, bins360, matrix_fisher, "
+         "bin_delta24";
 }
 
 bool ParseRotationParam(const std::string& name, RotationParam* param) {
@@ -83,7 +95,7 @@ bool ParseRotationParam(const std::string& name, RotationParam* param) {
     return false;
   };
   return find_in(kRotationParams) || find_in(kClassificationParams) ||
-         find_in(kProbabilisticParams);
+         find_in(kProbabilisticParams) || find_in(kBinDeltaParams);
 }
 
 namespace {
@@ -141,11 +153,12 @@ double BinCrossEntropyLossAndGradient(RotationParam param, const double* pred,
 void LogResidualAndJacobian(RotationParam param, const double* output,
                             const RotationTarget& target, double* r,
                             double* jacobian) {
-  CHECK(!IsClassification(param))
+  CHECK(!IsClassification(param) && !IsBinDelta(param))
       << RotationParamName(param) << " outputs have no Log residual";
   switch (param) {
     case RotationParam::kBins24:
     case RotationParam::kBins360:
+    case RotationParam::kBinDelta24:
       return;
     case RotationParam::kAxisAngle:
       JetResidual<3>(
@@ -286,9 +299,64 @@ double MatrixFisherLossAndGradient(const double* pred,
   return loss;
 }
 
+int NearestPoseBin(const PoseBinCentres& centres, const so3::Mat3<double>& R) {
+  CHECK(!centres.empty());
+  int best = 0;
+  double best_trace = -std::numeric_limits<double>::infinity();
+  for (size_t k = 0; k < centres.size(); ++k) {
+    // tr(C^T R) = sum_ij C_ij R_ij = 1 + 2 cos(angle): larger is nearer.
+    const double trace = centres[k].cwiseProduct(R).sum();
+    if (trace > best_trace) {
+      best_trace = trace;
+      best = static_cast<int>(k);
+    }
+  }
+  return best;
+}
+
+void AssignPoseBin(const PoseBinCentres& centres, RotationTarget* target) {
+  target->pose_bin = NearestPoseBin(centres, target->rotation);
+  target->bin_residual =
+      std::make_shared<const RotationTarget>(so3::Mat3<double>(
+          centres[target->pose_bin].transpose() * target->rotation));
+}
+
+double BinDeltaLossAndGradient(RotationParam param, PoseLoss loss,
+                               const double* pred, const RotationTarget& target,
+                               double* gradient) {
+  const int bins = NumPoseBins(param);
+  CHECK_GT(bins, 0) << RotationParamName(param) << " is not bin + delta";
+  CHECK(target.pose_bin >= 0 && target.pose_bin < bins && target.bin_residual)
+      << "a bin + delta target needs its pose bin (AssignPoseBin)";
+  const int k = target.pose_bin;
+  // log sum exp, shifted by the maximum so that exp cannot overflow.
+  const double top = *std::max_element(pred, pred + bins);
+  double sum = 0;
+  for (int j = 0; j < bins; ++j) sum += std::exp(pred[j] - top);
+  const double log_sum = top + std::log(sum);
+  double value = log_sum - pred[k];
+  const double* delta = pred + bins + 3 * k;
+  double delta_gradient[3];
+  double* g = gradient ? delta_gradient : nullptr;
+  value +=
+      loss == PoseLoss::kGeodesic
+          ? GeodesicAxisAngleLossAndGradient(delta, *target.bin_residual, g)
+          : MseAxisAngleLossAndGradient(delta, *target.bin_residual, g);
+  if (gradient != nullptr) {
+    std::fill(gradient, gradient + NumOutputs(param), 0.0);
+    for (int j = 0; j < bins; ++j) gradient[j] = std::exp(pred[j] - log_sum);
+    gradient[k] -= 1;
+    for (int i = 0; i < 3; ++i) gradient[bins + 3 * k + i] = delta_gradient[i];
+  }
+  return value;
+}
+
 double PoseLossAndGradient(RotationParam param, PoseLoss loss,
                            const double* pred, const RotationTarget& target,
                            double* gradient) {
+  if (IsBinDelta(param)) {
+    return BinDeltaLossAndGradient(param, loss, pred, target, gradient);
+  }
   if (IsClassification(param)) {
     return BinCrossEntropyLossAndGradient(param, pred, target, gradient);
   }
@@ -312,12 +380,14 @@ double PoseLossAndGradient(RotationParam param, PoseLoss loss,
     }
     case RotationParam::kBins24:
     case RotationParam::kBins360:
+    case RotationParam::kBinDelta24:
       break;  // handled above
   }
   return 0;
 }
 
-so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred) {
+so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred,
+                                   const PoseBinCentres* centres) {
   switch (param) {
     case RotationParam::kAxisAngle:
       return so3::Exp(so3::Vec3<double>(pred[0], pred[1], pred[2]));
@@ -341,12 +411,21 @@ so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred) {
       }
       return so3::ViewpointToRotation(centre[0], centre[1], centre[2]);
     }
+    case RotationParam::kBinDelta24: {
+      const int bins = NumPoseBins(param);
+      CHECK(centres && static_cast<int>(centres->size()) == bins)
+          << "a bin + delta output needs its head's " << bins << " pose bins";
+      const int k =
+          static_cast<int>(std::max_element(pred, pred + bins) - pred);
+      const double* d = pred + bins + 3 * k;
+      return (*centres)[k] * so3::Exp(so3::Vec3<double>(d[0], d[1], d[2]));
+    }
   }
   return so3::Mat3<double>::Identity();
 }
 
 void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
-                      double* output) {
+                      double* output, const PoseBinCentres* centres) {
   switch (param) {
     case RotationParam::kAxisAngle: {
       const so3::Vec3<double> w = so3::Log(R);
@@ -377,6 +456,18 @@ void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
       RotationToBins(param, R, bins);
       std::fill(output, output + 3 * b, 0.0);
       for (int a = 0; a < 3; ++a) output[a * b + bins[a]] = 1;
+      return;
+    }
+    case RotationParam::kBinDelta24: {
+      const int bins = NumPoseBins(param);
+      CHECK(centres && static_cast<int>(centres->size()) == bins)
+          << "a bin + delta output needs its head's " << bins << " pose bins";
+      std::fill(output, output + NumOutputs(param), 0.0);
+      const int k = NearestPoseBin(*centres, R);
+      output[k] = 1;
+      const so3::Vec3<double> d =
+          so3::Log(so3::Mat3<double>((*centres)[k].transpose() * R));
+      for (int i = 0; i < 3; ++i) output[bins + 3 * k + i] = d(i);
       return;
     }
   }

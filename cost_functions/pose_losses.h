@@ -15,7 +15,9 @@
 #define POSEREG_COST_FUNCTIONS_POSE_LOSSES_H_
 
 #include <cmath>
+#include <memory>
 #include <string>
+#include <vector>
 
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
@@ -42,6 +44,15 @@ enum class RotationParam {
   // 2020; src/so3/matrix_fisher.h); R = its mode, the rotation nearest to A
   // (as kSvd), and the singular values of A its concentration.
   kMatrixFisher,
+  // Bin + delta (Mahendran, Ali, Vidal 2018): K = 24 pose bins, the
+  // k-means centres C_1..C_K of the category's training rotations
+  // (PoseBinCentres, cost_functions/pose_bins.h), saved with the head. 4 K
+  // outputs: K bin scores z, then K axis-angle deltas d_k (3 each, linear).
+  // R = C_k Exp(d_k) for the highest-scoring bin k (the lowest index wins a
+  // tie). Loss: the cross-entropy of z against the truth's bin k* (its
+  // nearest centre) plus the geodesic angle between Exp(d_k*) and the
+  // residual C_k*^T R_gt, i.e. between C_k* Exp(d_k*) and R_gt.
+  kBinDelta24,
 };
 
 // The regression parameterisations (a continuous output with a Log
@@ -55,10 +66,12 @@ inline constexpr RotationParam kClassificationParams[] = {
 // The probabilistic ones (a distribution over SO(3) per sample).
 inline constexpr RotationParam kProbabilisticParams[] = {
     RotationParam::kMatrixFisher};
+// The classification + regression mixtures.
+inline constexpr RotationParam kBinDeltaParams[] = {RotationParam::kBinDelta24};
 
 // The one spelling of each parameterisation, in flags and in heads files:
 // "axis_angle", "quaternion", "6d", "svd", "bins24", "bins360",
-// "matrix_fisher". Parse refuses
+// "matrix_fisher", "bin_delta24". Parse refuses
 // any other name (false, *param unchanged).
 const char* RotationParamName(RotationParam param);
 bool ParseRotationParam(const std::string& name, RotationParam* param);
@@ -77,14 +90,26 @@ constexpr bool IsClassification(RotationParam param) {
 constexpr bool IsProbabilistic(RotationParam param) {
   return param == RotationParam::kMatrixFisher;
 }
-// A head trained with a loss of its own (the classifications'
-// cross-entropy, the matrix Fisher negative log-likelihood) rather than an
-// angle of a Log residual: no robust log losses, no Levenberg-Marquardt.
-constexpr bool HasOwnTrainingLoss(RotationParam param) {
-  return IsClassification(param) || IsProbabilistic(param);
+// Pose bins of a bin + delta parameterisation (K), 0 for the others.
+constexpr int NumPoseBins(RotationParam param) {
+  return param == RotationParam::kBinDelta24 ? 24 : 0;
 }
+constexpr bool IsBinDelta(RotationParam param) {
+  return NumPoseBins(param) > 0;
+}
+// A head trained with a loss of its own (the classifications'
+// cross-entropy, the matrix Fisher negative log-likelihood, bin + delta's
+// cross-entropy plus geodesic) rather than an angle of a Log residual: no
+// robust log losses, no Levenberg-Marquardt.
+constexpr bool HasOwnTrainingLoss(RotationParam param) {
+  return IsClassification(param) || IsProbabilistic(param) || IsBinDelta(param);
+}
+// The name of that loss, for messages and tables: "cross-entropy",
+// "negative log-likelihood", "cross-entropy + geodesic"; "geodesic" for the
+// regressions.
+const char* OwnTrainingLossName(RotationParam param);
 
-// Number of network outputs of a parameterisation (3, 4, 6, 9, or 3 B).
+// Number of network outputs of a parameterisation (3, 4, 6, 9, 3 B or 4 K).
 constexpr int NumOutputs(RotationParam param) {
   switch (param) {
     case RotationParam::kAxisAngle:
@@ -99,6 +124,8 @@ constexpr int NumOutputs(RotationParam param) {
     case RotationParam::kBins24:
     case RotationParam::kBins360:
       return 3 * NumBins(param);
+    case RotationParam::kBinDelta24:
+      return 4 * NumPoseBins(param);
   }
   return 0;
 }
@@ -112,6 +139,9 @@ enum class PoseLoss {
   kGeodesic,  // the geodesic angle (radians) between prediction and truth
   kMse,       // squared Euclidean distance in representation space
 };
+
+// A bin + delta head's pose bins: the centres C_k, rotations.
+using PoseBinCentres = std::vector<so3::Mat3<double>>;
 
 // A ground-truth rotation in the forms the losses need. Implicitly
 // constructible from a rotation matrix, so `GeodesicAxisAngleLoss(pred, R)`
@@ -129,7 +159,18 @@ struct RotationTarget {
   // (azimuth, elevation, theta) of R, radians (so3::RotationToViewpoint):
   // the classification heads' bins.
   so3::ViewAngles<double> viewpoint;
+  // Bin + delta heads only (AssignPoseBin): the truth's bin k (its nearest
+  // centre C_k) and the residual C_k^T R that the bin's delta regresses;
+  // -1 and null otherwise.
+  int pose_bin = -1;
+  std::shared_ptr<const RotationTarget> bin_residual;
 };
+
+// The bin of R: the centre nearest to it in geodesic angle (the largest
+// tr(C_k^T R)); the lowest index wins a tie.
+int NearestPoseBin(const PoseBinCentres& centres, const so3::Mat3<double>& R);
+// Sets target->pose_bin and target->bin_residual for these centres.
+void AssignPoseBin(const PoseBinCentres& centres, RotationTarget* target);
 
 // ---------------------------------------------------------------------------
 // Geodesic losses (scalar), the paper's formulas.
@@ -307,6 +348,17 @@ double BinCrossEntropyLossAndGradient(RotationParam param, const double* pred,
                                       const RotationTarget& target,
                                       double* gradient);
 
+// Bin + delta: the cross-entropy of the K scores z against the truth's bin
+// k (target.pose_bin, which must be assigned: AssignPoseBin) plus, for the
+// geodesic kind, the geodesic angle between Exp(d_k) and the residual
+// C_k^T R_gt (the Log residual's norm, as the axis-angle head's), for the
+// MSE kind (the warm start) |d_k - Log(C_k^T R_gt)|^2:
+//   L = log sum_j exp(z_j) - z_k + l(d_k),
+// dL/dz = softmax(z) - 1_k, dL/dd_k = l'(d_k), 0 for the other deltas.
+double BinDeltaLossAndGradient(RotationParam param, PoseLoss loss,
+                               const double* pred, const RotationTarget& target,
+                               double* gradient);
+
 // The bin of each angle (azimuth, elevation, theta) of R, B = NumBins(param)
 // (classification only; see RotationParam). An angle on a bin edge goes to
 // the bin above it, and 2 pi wraps to bin 0. The second form takes the
@@ -324,16 +376,20 @@ double PoseLossAndGradient(RotationParam param, PoseLoss loss,
 
 // The rotation a head output stands for: Exp(w), R(q / |q|), the
 // Gram-Schmidt rotation of (a1, a2), the rotation nearest to M (SVD; the
-// matrix Fisher mode), or the rotation of the three highest-scoring bins'
-// centres (the lowest index wins a tie).
-so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred);
+// matrix Fisher mode), the rotation of the three highest-scoring bins'
+// centres, or C_k Exp(d_k) of the highest-scoring pose bin k (the lowest
+// index wins a tie). A bin + delta head needs its centres (K of them).
+so3::Mat3<double> OutputToRotation(RotationParam param, const double* pred,
+                                   const PoseBinCentres* centres = nullptr);
 
 // The output of a parameterisation that stands for R (the MSE target):
 // Log(R), q(R) with w >= 0, R's first two columns, R row-major (SVD, matrix
-// Fisher), or scores
-// 1 at R's bins and 0 elsewhere; NumOutputs(param) entries.
+// Fisher), scores
+// 1 at R's bins and 0 elsewhere, or (bin + delta, with its centres) score 1
+// at R's pose bin k, d_k = Log(C_k^T R) and 0 elsewhere; NumOutputs(param)
+// entries.
 void RotationToOutput(RotationParam param, const so3::Mat3<double>& R,
-                      double* output);
+                      double* output, const PoseBinCentres* centres = nullptr);
 
 }  // namespace posereg::cost_functions
 

@@ -54,8 +54,12 @@ std::vector<eval::PosePrediction> PredictCacheWithHeads(
     const auto rows = cache.IndicesOfClass(static_cast<int32_t>(c));
     if (rows.empty()) continue;
     network::Network* head = nullptr;
+    const cost_functions::PoseBinCentres* pose_bins = nullptr;
     for (size_t k = 0; k < heads.class_names.size(); ++k) {
-      if (heads.class_names[k] == class_name) head = heads.heads[k].get();
+      if (heads.class_names[k] == class_name) {
+        head = heads.heads[k].get();
+        pose_bins = heads.PoseBinsOf(k);
+      }
     }
     if (!head)
       throw std::runtime_error(heads_path + ": no head for class '" +
@@ -64,9 +68,9 @@ std::vector<eval::PosePrediction> PredictCacheWithHeads(
     const bool distribution =
         cost_functions::IsProbabilistic(heads.representation);
     std::vector<double> outputs;
-    const auto predicted =
-        PredictRotations(head, heads.representation, data.data.features,
-                         rows.size(), 1024, distribution ? &outputs : nullptr);
+    const auto predicted = PredictRotations(
+        head, heads.representation, data.data.features, rows.size(), 1024,
+        distribution ? &outputs : nullptr, pose_bins);
     for (size_t k = 0; k < rows.size(); ++k) {
       eval::PosePrediction& p = predictions[rows[k]];
       p.sample_id = cache.sample_ids[rows[k]];

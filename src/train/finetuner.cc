@@ -305,6 +305,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     // The model's heads, and the PASCAL class id -> head index map.
     std::vector<std::unique_ptr<network::Network>> head_nets;
     std::vector<std::string> head_names;
+    // Bin + delta heads: each head's pose bins (empty for other heads).
+    std::vector<cost_functions::PoseBinCentres> head_bins;
     std::map<int, int> head_of_class;
     for (size_t c = 0; c < heads.class_names.size(); ++c) {
       if (!heads.heads[c]) continue;
@@ -321,6 +323,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
       }
       head_of_class[class_id] = static_cast<int>(head_nets.size());
       head_names.push_back(heads.class_names[c]);
+      head_bins.push_back(heads.PoseBinsOf(c)
+                              ? *heads.PoseBinsOf(c)
+                              : cost_functions::PoseBinCentres());
       head_nets.push_back(std::move(heads.heads[c]));
     }
     if (head_nets.empty()) {
@@ -542,6 +547,15 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     targets.reserve(batch);
     std::vector<double> weights(batch);
     network::Tensor grad(network::Shape{batch, model.output_dim()});
+    // A head's pose bins (null: none), and a target for its loss.
+    auto bins_of = [&](int head) {
+      return head_bins[head].empty() ? nullptr : &head_bins[head];
+    };
+    auto add_target = [&](const Eigen::Matrix3d& rotation, int head) {
+      targets.emplace_back(rotation);
+      if (bins_of(head))
+        cost_functions::AssignPoseBin(head_bins[head], &targets.back());
+    };
 
     // Mean weighted loss over a set (direct crops), inference mode; with
     // mederr, also the mean over its categories of their MedErr (degrees),
@@ -563,7 +577,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           features::NormalizeCrop(s.crop[0], metadata.preprocessing,
                                   images.data() + r * crop_floats);
           class_ids[r] = s.head;
-          targets.emplace_back(s.rotation[0]);
+          add_target(s.rotation[0], s.head);
           weights[r] = set_weight[s.head];
         }
         const network::Tensor view =
@@ -577,7 +591,8 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           double out[cost_functions::kMaxOutputs];
           for (int j = 0; j < m; ++j) out[j] = poses.data()[r * m + j];
           errors[set[begin + r].head].push_back(eval::GeodesicErrorDegrees(
-              cost_functions::OutputToRotation(heads.representation, out),
+              cost_functions::OutputToRotation(heads.representation, out,
+                                               bins_of(set[begin + r].head)),
               set[begin + r].rotation[0]));
         }
       }
@@ -812,7 +827,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           features::NormalizeCrop(*crop, metadata.preprocessing,
                                   images.data() + r * crop_floats);
           class_ids[r] = s.head;
-          targets.emplace_back(s.rotation[k]);
+          add_target(s.rotation[k], s.head);
           weights[r] = class_weight[s.head];
         }
         // Dropout masks depend only on (seed, epoch, batch): resumable.
@@ -955,6 +970,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     HeadSet description;
     description.representation = heads.representation;
     description.class_names = head_names;
+    description.pose_bins = head_bins;
     description.feature_layer = heads.feature_layer;
     description.feature_model = result->model_path;
     description.feature_dim = heads.feature_dim;

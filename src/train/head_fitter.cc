@@ -14,6 +14,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "cost_functions/pose_bins.h"
 #include "cost_functions/rotation_averaging.h"
 #include "network/model_file.h"
 #include "network/optimizer.h"
@@ -76,7 +77,23 @@ void InitializeFromMeanRotation(const FitOptions& options,
   for (int64_t k = 0; k < weight->value.size(); ++k) {
     weight->value.data()[k] *= static_cast<float>(options.init_output_scale);
   }
-  if (options.representation == RotationParam::kAxisAngle) {
+  if (cost_functions::IsBinDelta(options.representation)) {
+    // The scores start at the log prior of the training rows' bins (add-one
+    // smoothed), the deltas at 0: the start predicts the likeliest bin's
+    // centre, as the regressions start at the mean rotation.
+    const int bins = cost_functions::NumPoseBins(options.representation);
+    std::vector<double> counts(bins, 1.0);
+    for (const cost_functions::RotationTarget& t : train.data.targets) {
+      CHECK_GE(t.pose_bin, 0) << "bin + delta targets without their bins";
+      counts[t.pose_bin] += 1;
+    }
+    const double total = static_cast<double>(train.data.targets.size() + bins);
+    for (int k = 0; k < cost_functions::NumOutputs(options.representation);
+         ++k) {
+      bias->value.data()[k] =
+          k < bins ? static_cast<float>(std::log(counts[k] / total)) : 0.0f;
+    }
+  } else if (options.representation == RotationParam::kAxisAngle) {
     // pi tanh(b) = Log(R): b = atanh(Log(R) / pi), kept off tanh's flat tails.
     const Eigen::Vector3d w = so3::Log(R);
     for (int k = 0; k < 3; ++k) {
@@ -713,8 +730,9 @@ const char* SolverName(Solver solver) {
 
 eval::CategoryMetrics EvaluateHead(network::Network* head, RotationParam param,
                                    const ClassData& data, int chunk_size) {
-  const std::vector<Eigen::Matrix3d> predicted = PredictRotations(
-      head, param, data.data.features, data.data.num_samples, chunk_size);
+  const std::vector<Eigen::Matrix3d> predicted =
+      PredictRotations(head, param, data.data.features, data.data.num_samples,
+                       chunk_size, nullptr, &data.pose_bins);
   std::vector<double> errors(predicted.size());
   for (size_t i = 0; i < predicted.size(); ++i) {
     errors[i] = eval::GeodesicErrorDegrees(predicted[i], data.rotations[i]);
@@ -769,14 +787,13 @@ util::OptionError FitOptions::Check() const {
     return Error{"", "both stages are disabled: nothing to train"};
   if (cost_functions::HasOwnTrainingLoss(representation)) {
     // A classification head's every loss is its cross-entropy, a matrix
-    // Fisher head's its negative log-likelihood: neither is an angle of a
-    // Log residual, which Levenberg-Marquardt and the robust log losses
-    // need.
+    // Fisher head's its negative log-likelihood, a bin + delta head's a
+    // cross-entropy plus the delta's angle: none is the angle of one Log
+    // residual, which Levenberg-Marquardt and the robust log losses need.
     const std::string name = cost_functions::RotationParamName(representation);
     const std::string own_loss =
-        cost_functions::IsClassification(representation)
-            ? "its cross-entropy"
-            : "its negative log-likelihood";
+        std::string("its ") +
+        cost_functions::OwnTrainingLossName(representation);
     if (solver == Solver::kCeresLm)
       return Error{"solver", ": ceres_lm needs a Log residual; fit " + name +
                                  " heads with ceres_lbfgs, adam or sgd"};
@@ -942,11 +959,22 @@ ClassData GatherRows(const features::FeatureCache& cache,
   return out;
 }
 
-std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
-                                              RotationParam param,
-                                              const float* features, int64_t n,
-                                              int chunk_size,
-                                              std::vector<double>* outputs) {
+void FitClassPoseBins(RotationParam param, uint64_t seed, ClassData* train,
+                      ClassData* val) {
+  if (!cost_functions::IsBinDelta(param) || train->rotations.empty()) return;
+  train->pose_bins = cost_functions::FitPoseBins(
+      train->rotations, cost_functions::NumPoseBins(param), seed);
+  cost_functions::AssignPoseBins(train->pose_bins, &train->data.targets);
+  if (val) {
+    val->pose_bins = train->pose_bins;
+    cost_functions::AssignPoseBins(val->pose_bins, &val->data.targets);
+  }
+}
+
+std::vector<Eigen::Matrix3d> PredictRotations(
+    network::Network* head, RotationParam param, const float* features,
+    int64_t n, int chunk_size, std::vector<double>* outputs,
+    const cost_functions::PoseBinCentres* pose_bins) {
   const int64_t d = head->input_shape().NumElements();
   const int m = cost_functions::NumOutputs(param);
   if (outputs != nullptr) outputs->resize(n * m);
@@ -961,7 +989,7 @@ std::vector<Eigen::Matrix3d> PredictRotations(network::Network* head,
     for (int i = 0; i < rows; ++i) {
       double o[cost_functions::kMaxOutputs];
       for (int j = 0; j < m; ++j) o[j] = y.data()[i * m + j];
-      out[begin + i] = cost_functions::OutputToRotation(param, o);
+      out[begin + i] = cost_functions::OutputToRotation(param, o, pose_bins);
       if (outputs != nullptr)
         std::copy_n(o, m, outputs->data() + (begin + i) * m);
     }
@@ -1214,6 +1242,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
   heads->options = util::ResultFingerprint(options);
   heads->heads.clear();
   heads->heads.resize(train.metadata.class_names.size());
+  heads->pose_bins.clear();
+  heads->pose_bins.resize(train.metadata.class_names.size());
   if (!options.checkpoint_dir.empty()) {
     std::string error;
     if (!util::MakeDirectories(options.checkpoint_dir, &error))
@@ -1235,6 +1265,9 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
       if (val) val_data = GatherClass(*val, static_cast<int32_t>(cls));
     }
     if (data.data.num_samples == 0) continue;
+    FitClassPoseBins(options.representation, options.seed * 7919 + cls, &data,
+                     &val_data);
+    heads->pose_bins[cls] = data.pose_bins;
     const ClassData* val_ptr =
         val_data.data.num_samples > 0 ? &val_data : nullptr;
     // The validation rows choose the kept iterate: their count is part of
@@ -1427,6 +1460,17 @@ void SaveHeads(const std::string& path, const HeadSet& description,
         network::SaveNetwork(file, "/heads/" + heads.class_names[c],
                              *head_networks[c]);
       }
+      if (c < heads.pose_bins.size() && !heads.pose_bins[c].empty()) {
+        std::vector<double> centres;
+        for (const Eigen::Matrix3d& C : heads.pose_bins[c]) {
+          for (int i = 0; i < 3; ++i) {
+            for (int j = 0; j < 3; ++j) centres.push_back(C(i, j));
+          }
+        }
+        file.Write("/pose_bins/" + heads.class_names[c],
+                   {static_cast<int64_t>(heads.pose_bins[c].size()), 9},
+                   centres.data());
+      }
     }
   }
   std::string error;
@@ -1481,6 +1525,35 @@ HeadSet LoadHeads(const std::string& path) {
             " (" +
             std::to_string(cost_functions::NumOutputs(heads.representation)) +
             " outputs)");
+      }
+    }
+    // A bin + delta head's centres, checked to be K rotations.
+    const int bins = cost_functions::NumPoseBins(heads.representation);
+    if (bins > 0) heads.pose_bins.resize(heads.class_names.size());
+    for (size_t c = 0; bins > 0 && c < heads.class_names.size(); ++c) {
+      if (!heads.heads[c]) continue;
+      const std::string name = "/pose_bins/" + heads.class_names[c];
+      if (!file.Exists(name)) {
+        throw std::runtime_error(path + ": " + name +
+                                 " is missing (a bin + delta head's centres)");
+      }
+      std::vector<int64_t> shape;
+      const std::vector<double> values = file.ReadDouble(name, &shape);
+      if (shape != std::vector<int64_t>{bins, 9}) {
+        throw std::runtime_error(path + ": " + name + " must be " +
+                                 std::to_string(bins) + " x 9");
+      }
+      for (int k = 0; k < bins; ++k) {
+        const Eigen::Matrix3d C =
+            Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
+                values.data() + 9 * k);
+        if (!C.allFinite() ||
+            (C.transpose() * C - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
+            C.determinant() < 0) {
+          throw std::runtime_error(path + ": " + name + ": centre " +
+                                   std::to_string(k) + " is not a rotation");
+        }
+        heads.pose_bins[c].push_back(C);
       }
     }
     return heads;

@@ -202,6 +202,14 @@ struct HeadSet {
   cost_functions::RotationParam representation;
   std::vector<std::string> class_names;  // all classes of the cache
   std::vector<std::unique_ptr<network::Network>> heads;  // null: no head
+  // Bin + delta heads: each class's pose bins (cost_functions/pose_bins.h),
+  // the centres its outputs decode against; empty for other heads.
+  std::vector<cost_functions::PoseBinCentres> pose_bins;
+  // Class c's pose bins, null when it has none (not a bin + delta head).
+  const cost_functions::PoseBinCentres* PoseBinsOf(size_t c) const {
+    return c < pose_bins.size() && !pose_bins[c].empty() ? &pose_bins[c]
+                                                         : nullptr;
+  }
   std::string feature_layer;
   std::string feature_model;
   int64_t feature_dim = 0;
@@ -222,6 +230,10 @@ struct ClassData {
   std::vector<float> features;  // the copy, when the rows are not consecutive
   cost_functions::HeadData data;
   std::vector<Eigen::Matrix3d> rotations;
+  // Bin + delta heads: the category's pose bins (of its training rows; a
+  // validation ClassData carries the training's), assigned to the targets
+  // (AssignPoseBins). Empty for other heads.
+  cost_functions::PoseBinCentres pose_bins;
 };
 ClassData GatherClass(const features::FeatureCache& cache, int32_t class_id);
 // The given rows (cache order kept), in place when they are consecutive.
@@ -240,11 +252,19 @@ HoldoutSplit SplitBySource(const features::FeatureCache& cache,
 
 // Head predictions (inference mode) for N feature rows, as rotations; with
 // `outputs`, also the raw outputs (N x NumOutputs(param), row-major), e.g.
-// a matrix Fisher head's distribution parameters.
+// a matrix Fisher head's distribution parameters. A bin + delta head needs
+// its pose bins (HeadSet::pose_bins).
 std::vector<Eigen::Matrix3d> PredictRotations(
     network::Network* head, cost_functions::RotationParam param,
     const float* features, int64_t n, int chunk_size = 1024,
-    std::vector<double>* outputs = nullptr);
+    std::vector<double>* outputs = nullptr,
+    const cost_functions::PoseBinCentres* pose_bins = nullptr);
+
+// A bin + delta category's pose bins: K-means (cost_functions::FitPoseBins)
+// of its training rows' rotations, seeded by the fit's seed and the class;
+// assigned to the training and validation targets (val may be null).
+void FitClassPoseBins(cost_functions::RotationParam param, uint64_t seed,
+                      ClassData* train, ClassData* val);
 
 // MedErr and Acc@pi/6 (src/eval/metrics.h) of a head (inference mode) on a
 // class's rows.
@@ -280,7 +300,8 @@ std::vector<HeadFitResult> FitAllHeads(const FitOptions& options,
                                        const features::FeatureCache* val,
                                        HeadSet* heads);
 
-// Heads file (HDF5): /heads/<class>/ holds each head's network;
+// Heads file (HDF5): /heads/<class>/ holds each head's network,
+// /pose_bins/<class> a bin + delta head's centres (K x 9, row-major);
 // attributes format = "posereg.heads", version, representation, feature_layer,
 // feature_model, feature_dim, and options (HeadSet::options as JSON text,
 // when known); /class_names.

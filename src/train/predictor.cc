@@ -332,7 +332,8 @@ Eigen::Matrix3d Predictor::HeadRotation(int head_index, const float* feature,
       << "no head " << head_index;
   ScopedThreads threads(threads_);
   return PredictRotations(heads_.heads[head_index].get(), heads_.representation,
-                          feature, 1, 1, outputs)[0];
+                          feature, 1, 1, outputs,
+                          heads_.PoseBinsOf(head_index))[0];
 }
 
 bool Predictor::Predict(const cv::Mat& image, const augment::Box& box,

@@ -39,6 +39,13 @@ Fixture<T> MakeFixture(RotationParam param, uint64_t seed) {
   for (float& x : f.features) x = n(rng);
   for (int i = 0; i < samples; ++i)
     f.data.targets.emplace_back(RandomRotation(&rng));
+  if (IsBinDelta(param)) {
+    // Pose bins at random rotations, each target's the nearest.
+    PoseBinCentres centres;
+    for (int k = 0; k < NumPoseBins(param); ++k)
+      centres.push_back(RandomRotation(&rng));
+    for (RotationTarget& t : f.data.targets) AssignPoseBin(centres, &t);
+  }
   f.data.features = f.features.data();
   f.data.num_samples = samples;
   f.data.feature_dim = 6;
@@ -73,6 +80,7 @@ void ExpectGradientMatchesCentralDifferences(double l2) {
                                     std::end(kRotationParams));
   params.push_back(RotationParam::kBins24);        // its cross-entropy
   params.push_back(RotationParam::kMatrixFisher);  // its likelihood
+  params.push_back(RotationParam::kBinDelta24);    // cross-entropy + angle
   for (RotationParam param : params) {
     for (const HeadLoss& loss : AllLossKinds()) {
       // A classification head's losses are its cross-entropy, a matrix

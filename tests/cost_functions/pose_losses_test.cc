@@ -79,6 +79,8 @@ const double* Prediction(const Case& c, RotationParam param) {
       break;  // ClassificationTest below
     case RotationParam::kMatrixFisher:
       break;  // MatrixFisherTest below
+    case RotationParam::kBinDelta24:
+      break;  // pose_bins_test.cc
   }
   return nullptr;
 }
@@ -102,6 +104,7 @@ double ExpectedLoss(const Case& c, RotationParam param, PoseLoss loss,
     case RotationParam::kBins24:  // not reached: ClassificationTest below
     case RotationParam::kBins360:
     case RotationParam::kMatrixFisher:  // MatrixFisherTest below
+    case RotationParam::kBinDelta24:    // pose_bins_test.cc
       break;
   }
   if (loss == PoseLoss::kGeodesic) return c.offset.norm();

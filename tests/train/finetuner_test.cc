@@ -44,6 +44,7 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
                                     std::end(cost_functions::kRotationParams));
   params.push_back(RotationParam::kBins24);
   params.push_back(RotationParam::kMatrixFisher);
+  params.push_back(RotationParam::kBinDelta24);
   for (const char* loss_name : {"geodesic", "log:cauchy:0.3"})
     for (RotationParam param : params) {
       // A classification head has one loss, its cross-entropy; a matrix
@@ -87,8 +88,14 @@ TEST(FinetunerTest, GradientThroughTheWholeNetworkMatchesFiniteDifferences) {
       const int class_ids[n] = {0, 1, 0, 1, 1, 0, 0, 1};
       std::vector<RotationTarget> targets;
       std::vector<double> weights;
+      // Bin + delta: pose bins at random rotations (one set for both heads).
+      cost_functions::PoseBinCentres centres;
+      for (int k = 0; k < cost_functions::NumPoseBins(param); ++k)
+        centres.push_back(RandomRotation(&rng));
       for (int i = 0; i < n; ++i) {
         targets.emplace_back(RandomRotation(&rng));
+        if (!centres.empty())
+          cost_functions::AssignPoseBin(centres, &targets.back());
         weights.push_back(class_ids[i] == 0 ? 0.5 : 1.5);
       }
       network::TensorT<double> grad(network::Shape{n, model.output_dim()});

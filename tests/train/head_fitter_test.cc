@@ -1,8 +1,10 @@
 #include "src/train/head_fitter.h"
 
+#include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <unistd.h>
 
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -12,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "cost_functions/pose_bins.h"
 #include "src/eval/distribution_metrics.h"
 #include "src/features/synthetic_cache.h"
 #include "src/so3/distance.h"
@@ -113,7 +116,10 @@ INSTANTIATE_TEST_SUITE_P(
         SolverCase{Solver::kSgd, RotationParam::kSvd},
         SolverCase{Solver::kCeresLbfgs, RotationParam::kMatrixFisher},
         SolverCase{Solver::kAdam, RotationParam::kMatrixFisher},
-        SolverCase{Solver::kSgd, RotationParam::kMatrixFisher}),
+        SolverCase{Solver::kSgd, RotationParam::kMatrixFisher},
+        SolverCase{Solver::kCeresLbfgs, RotationParam::kBinDelta24},
+        SolverCase{Solver::kAdam, RotationParam::kBinDelta24},
+        SolverCase{Solver::kSgd, RotationParam::kBinDelta24}),
     SolverCaseName);
 
 class ClassificationFitTest : public ::testing::TestWithParam<SolverCase> {};
@@ -165,7 +171,8 @@ INSTANTIATE_TEST_SUITE_P(
 // train on (its loss is its likelihood): one clear error each.
 TEST(ClassificationFitTest, LevenbergMarquardtAndLogLossesAreRefused) {
   for (RotationParam param :
-       {RotationParam::kBins24, RotationParam::kMatrixFisher}) {
+       {RotationParam::kBins24, RotationParam::kMatrixFisher,
+        RotationParam::kBinDelta24}) {
     SCOPED_TRACE(cost_functions::RotationParamName(param));
     FitOptions o = SmallHead(Solver::kCeresLm, param);
     util::OptionError error = o.Check();
@@ -190,6 +197,75 @@ TEST(ClassificationFitTest, LevenbergMarquardtAndLogLossesAreRefused) {
 // (the validation MedErr measured before the scaling is the kept head's),
 // and on held-out test rows the predicted distributions are roughly
 // calibrated.
+// A bin + delta fit: each category's pose bins are the k-means of its own
+// training rows' rotations (seeded by the fit's seed and the class), they
+// travel in the heads file with the head, predictions (rotations) decode
+// against them the same after a reload, and a file without them or with a
+// centre that is not a rotation is refused with the dataset's name.
+TEST(BinDeltaFitTest, PoseBinsAreFittedSavedAndChecked) {
+  const features::FeatureCache train = Cache(400, 2);
+  const features::FeatureCache val = Cache(100, 3);
+  FitOptions o = SmallHead(Solver::kCeresLbfgs, RotationParam::kBinDelta24);
+  o.stage1_iterations = 20;
+  o.stage2_iterations = 20;
+  HeadSet heads;
+  FitAllHeads(o, train, &val, &heads);
+  ASSERT_EQ(heads.pose_bins.size(), 2u);
+  for (size_t c = 0; c < 2; ++c) {
+    const ClassData data = GatherClass(train, static_cast<int32_t>(c));
+    const cost_functions::PoseBinCentres expected =
+        cost_functions::FitPoseBins(data.rotations, 24, o.seed * 7919 + c);
+    ASSERT_EQ(heads.pose_bins[c].size(), 24u);
+    for (int k = 0; k < 24; ++k)
+      EXPECT_EQ(heads.pose_bins[c][k], expected[k]) << c << " " << k;
+  }
+  const test_util::ScopedTempDir dir("head_fitter_bin_delta",
+                                     test_util::BuildTestTmp());
+  const std::string path = dir.File("heads.h5");
+  SaveHeads(path, heads);
+  const HeadSet loaded = LoadHeads(path);
+  ASSERT_EQ(loaded.pose_bins.size(), 2u);
+  for (size_t c = 0; c < 2; ++c) {
+    ASSERT_NE(loaded.PoseBinsOf(c), nullptr);
+    for (int k = 0; k < 24; ++k)
+      EXPECT_LT((loaded.pose_bins[c][k] - heads.pose_bins[c][k]).norm(), 1e-15);
+    const ClassData data = GatherClass(val, static_cast<int32_t>(c));
+    const auto before = PredictRotations(
+        heads.heads[c].get(), heads.representation, data.data.features,
+        data.data.num_samples, 64, nullptr, heads.PoseBinsOf(c));
+    const auto after = PredictRotations(
+        loaded.heads[c].get(), loaded.representation, data.data.features,
+        data.data.num_samples, 64, nullptr, loaded.PoseBinsOf(c));
+    for (size_t i = 0; i < before.size(); ++i) {
+      EXPECT_LT((before[i] - after[i]).norm(), 1e-12);
+      EXPECT_LT((after[i].transpose() * after[i] - Eigen::Matrix3d::Identity())
+                    .norm(),
+                1e-6);
+      EXPECT_NEAR(after[i].determinant(), 1.0, 1e-6);
+    }
+  }
+  // Without the centres, and with one that is not a rotation.
+  HeadSet broken;
+  broken.representation = heads.representation;
+  broken.class_names = heads.class_names;
+  broken.feature_layer = heads.feature_layer;
+  broken.feature_model = heads.feature_model;
+  broken.feature_dim = heads.feature_dim;
+  std::vector<network::Network*> networks = {heads.heads[0].get(),
+                                             heads.heads[1].get()};
+  SaveHeads(path, broken, networks);
+  EXPECT_THAT([&] { LoadHeads(path); },
+              ::testing::ThrowsMessage<std::runtime_error>(
+                  ::testing::HasSubstr("/pose_bins/car is missing")));
+  broken.pose_bins = heads.pose_bins;
+  broken.pose_bins[1][5](0, 0) += 0.1;
+  SaveHeads(path, broken, networks);
+  EXPECT_THAT([&] { LoadHeads(path); },
+              ::testing::ThrowsMessage<std::runtime_error>(
+                  ::testing::HasSubstr("/pose_bins/chair: centre 5 is not a "
+                                       "rotation")));
+}
+
 TEST(MatrixFisherFitTest, ConcentrationIsCalibratedOnValidation) {
   const features::FeatureCache train = Cache(400, 2);
   const features::FeatureCache val = Cache(200, 3);

@@ -22,6 +22,7 @@
 #include <map>
 #include <opencv2/imgcodecs.hpp>
 #include <optional>
+#include <random>
 
 #include "network/model_file.h"
 #include "network/network.h"
@@ -84,6 +85,16 @@ void SaveRandomHeads(const std::string& path,
     const bool skip = std::find(without_head.begin(), without_head.end(),
                                 classes[c]) != without_head.end();
     heads.heads.push_back(skip ? nullptr : MakeHead(o, feature_dim, 100 + c));
+    // Bin + delta: pose bins at random rotations.
+    cost_functions::PoseBinCentres centres;
+    std::mt19937 rng(200 + c);
+    std::normal_distribution<double> normal(0, 1);
+    for (int k = 0; k < cost_functions::NumPoseBins(representation); ++k) {
+      const Eigen::Vector4d q(normal(rng), normal(rng), normal(rng),
+                              normal(rng));
+      centres.push_back(so3::QuaternionToRotation(so3::Vec4<double>(q)));
+    }
+    heads.pose_bins.push_back(centres);
   }
   SaveHeads(path, heads);
 }
@@ -130,6 +141,8 @@ class PredictorTest : public ::testing::Test {
                     cost_functions::RotationParam::kBins24, 1024);
     SaveRandomHeads(FisherHeads(), {"car", "chair"}, {},
                     cost_functions::RotationParam::kMatrixFisher, 1024);
+    SaveRandomHeads(BinDeltaHeads(), {"car", "chair"}, {},
+                    cost_functions::RotationParam::kBinDelta24, 1024);
   }
   static void TearDownTestSuite() {
     delete root_dir_;  // removes the directory
@@ -164,6 +177,7 @@ class PredictorTest : public ::testing::Test {
   static std::string SvdHeads() { return *root_ + "/heads_svd.h5"; }
   static std::string BinsHeads() { return *root_ + "/heads_bins24.h5"; }
   static std::string FisherHeads() { return *root_ + "/heads_fisher.h5"; }
+  static std::string BinDeltaHeads() { return *root_ + "/heads_bin_delta.h5"; }
 
   // The dataset's objects by sample id.
   static std::map<std::string, data::ObjectSample> Objects() {
@@ -202,7 +216,8 @@ class PredictorTest : public ::testing::Test {
     for (size_t c = 0; c < heads.class_names.size(); ++c) {
       if (heads.class_names[c] == cls) {
         return PredictRotations(heads.heads[c].get(), heads.representation,
-                                cache.feature_row(i), 1)[0];
+                                cache.feature_row(i), 1, 1, nullptr,
+                                heads.PoseBinsOf(c))[0];
       }
     }
     ADD_FAILURE() << "no head for " << cls;
@@ -293,6 +308,12 @@ TEST_F(PredictorTest, SixDAndSvdHeadsToo) {
 // from the cached features.
 TEST_F(PredictorTest, ClassificationHeadsToo) {
   ExpectPredictionsEqualCache(BinsHeads(), Cache(), augment::CropOptions());
+}
+
+// A bin + delta head decodes against its pose bins, which the heads file
+// carries: from the image as from the cached features.
+TEST_F(PredictorTest, BinDeltaHeadsToo) {
+  ExpectPredictionsEqualCache(BinDeltaHeads(), Cache(), augment::CropOptions());
 }
 
 // A matrix Fisher head's prediction is its distribution's mode, from the
