@@ -10,7 +10,7 @@
 #
 # Settings (environment variables, defaults in brackets):
 #   POSEREG [build/posereg]  SEEDS ["1 2 3"]  SOLVER [ceres_lbfgs]
-#   REPRESENTATIONS ["axis_angle quaternion 6d svd bins24 bins360 matrix_fisher"]
+#   REPRESENTATIONS ["axis_angle quaternion 6d svd bins24 bins360 bin_delta24 matrix_fisher"]
 #   CLASSES [car,chair,sofa]  TRAIN [1000] VAL [200] TEST [500] per class
 #   FEATURE_DIM [128]  EMBEDDING_DIM [64]  NOISE [0.05]  HIDDEN [256,64]
 # Every step is skipped when its output exists: rerun to resume. Rows go to
@@ -22,7 +22,7 @@ OUT="${1:-posereg_heads_bench}"
 POSEREG="${POSEREG:-$ROOT/build/posereg}"
 SEEDS="${SEEDS:-1 2 3}"
 SOLVER="${SOLVER:-ceres_lbfgs}"
-REPRESENTATIONS="${REPRESENTATIONS:-axis_angle quaternion 6d svd bins24 bins360 matrix_fisher}"
+REPRESENTATIONS="${REPRESENTATIONS:-axis_angle quaternion 6d svd bins24 bins360 bin_delta24 matrix_fisher}"
 CLASSES="${CLASSES:-car,chair,sofa}"
 TRAIN="${TRAIN:-1000}"; VAL="${VAL:-200}"; TEST="${TEST:-500}"
 FEATURE_DIM="${FEATURE_DIM:-128}"; EMBEDDING_DIM="${EMBEDDING_DIM:-64}"
