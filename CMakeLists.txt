@@ -17,6 +17,26 @@ if(POSEREG_NATIVE)
   add_compile_options(-march=native)
 endif()
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# GCC before 12.3 warns "__Y [may be] used uninitialized" inside its own
+# AVX-512 intrinsics header whenever Eigen's AVX-512 reductions are inlined
+# (_mm512_undefined_pd's self-initialisation, GCC PR 105593, fixed in 12.3
+# and 13): on a CPU where -march=native enables AVX-512 every Eigen user
+# prints it. Only such builds lose -W[maybe-]uninitialized; a portable
+# build (-DPOSEREG_NATIVE=OFF) keeps both.
+if(POSEREG_NATIVE AND CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND
+   CMAKE_CXX_COMPILER_VERSION VERSION_LESS 12.3)
+  include(CheckCXXSourceCompiles)
+  set(CMAKE_REQUIRED_FLAGS -march=native)
+  check_cxx_source_compiles("
+    #ifndef __AVX512F__
+    #error no AVX-512
+    #endif
+    int main() { return 0; }" POSEREG_NATIVE_HAS_AVX512)
+  unset(CMAKE_REQUIRED_FLAGS)
+  if(POSEREG_NATIVE_HAS_AVX512)
+    add_compile_options(-Wno-maybe-uninitialized -Wno-uninitialized)
+  endif()
+endif()
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(Ceres 2.1 REQUIRED)

@@ -11,9 +11,10 @@
 //   2. cache    fc6 features of the shipped default network (training set
 //               flip-augmented)
 //   3. fit      one head per category with the default Ceres solver, and
-//               with Adam for comparison, both with the SVD output (the
-//               nearest rotation to 9 outputs); each keeps the iterate with the
-//               best validation MedErr (imagenet_val) and stops early
+//               with Adam for comparison, both bin + delta heads (24
+//               pose bins per category, k-means of its training rotations,
+//               and a residual rotation per bin); each keeps the iterate with
+//               the best validation MedErr (imagenet_val) and stops early
 //   4. finetune the features and heads end to end on all training images
 //               (the fitted ones and the fine-tuning set), keeping the
 //               epoch with the best validation MedErr
@@ -189,17 +190,17 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
     *error = "hidden: " + *error;
     return false;
   }
-  // Chosen per category on validation. On the 240-image set 0.1 won one
-  // category of 12 (boat, by 0.6 deg over 1); the grid is 1, 10 so that the
-  // twice larger training set keeps the demo within its time budget.
-  fit_ceres.fit.weight_decay = 1;
-  fit_ceres.fit.weight_decay_candidates = {1, 10};
-  // The head's output, chosen on validation (imagenet_val, 12 categories,
-  // this fit's settings; seeds 1 and 2): Ceres L-BFGS mean MedErr
-  // axis-angle 14.12 (seed 1), 6D 10.49 / 10.80, SVD 10.39 / 10.57 deg;
-  // Adam (seed 1) 14.51, 11.62, 11.42. 6D and SVD fit in the same time
-  // (165 and 155 s idle); SVD is the lower of the two on both seeds.
-  fit_ceres.fit.representation = cost_functions::RotationParam::kSvd;
+  // The head's output and the weight decays, chosen on validation
+  // (imagenet_val, 12 categories, this fit's settings otherwise). Ceres
+  // L-BFGS mean MedErr (deg), seeds 1 and 2: axis-angle 14.12 (seed 1), 6D
+  // 10.49 / 10.80, SVD 10.39 / 10.57 with decays 1, 10 (session 10); on
+  // session 13's caches SVD 10.20 (seed 1) and bin + delta (24 k-means pose
+  // bins, docs/fitting.md) 13.1 with decays 1, 10, 9.44 with 0.1, 1 and
+  // 8.94 / 9.44 / 8.93 (seeds 1-3) with 0.01, 0.1, 1 (each value kept by
+  // some category). Adam (seed 1): 14.51, 11.62, 11.42; bin + delta 9.0.
+  fit_ceres.fit.weight_decay = 0.1;
+  fit_ceres.fit.weight_decay_candidates = {0.01, 0.1, 1};
+  fit_ceres.fit.representation = cost_functions::RotationParam::kBinDelta24;
   fit_ceres.fit.stage1_iterations = scale.stage1_iterations;
   fit_ceres.fit.stage2_iterations = scale.stage2_iterations;
   fit_ceres.fit.log_every = 5;

@@ -11,7 +11,8 @@
 // by its class's head, the ground truth from the cache's rotations and
 // sample ids (src/train/cache_predictions.h); with --tta=flip each sample's
 // prediction is fused with its mirror image's (src/train/flip_tta.h) and
-// only the un-flipped samples are evaluated. --heads selects the head mode
+// only the un-flipped samples are evaluated; without it a flip-augmented
+// cache's mirror images are left out. --heads selects the head mode
 // and refuses --predictions and --ground_truth.
 #include <iostream>
 #include <optional>
@@ -214,9 +215,11 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
   }
   try {
     const features::FeatureCache cache = features::ReadFeatureCache(cmd.cache);
-    std::vector<train::MirrorPair> pairs;
+    // A flip-augmented cache's mirrored rows are augmentation of its
+    // objects, not more test objects: they are fused into their direct
+    // rows' predictions (--tta=flip) or left out.
+    const std::vector<train::MirrorPair> pairs = train::FindMirrorPairs(cache);
     if (cmd.flip_tta) {
-      pairs = train::FindMirrorPairs(cache);
       if (pairs.empty()) {
         return Fail(
             "eval: --tta=flip: " + cmd.cache +
@@ -235,16 +238,28 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
       run.name = names[h];
       run.predictions =
           train::PredictCacheWithHeads(heads, head_paths[h], cache, cmd.cache);
-      if (!pairs.empty())
-        run.predictions = train::FuseMirrorPredictions(run.predictions, pairs);
+      if (!pairs.empty()) {
+        run.predictions =
+            cmd.flip_tta
+                ? train::FuseMirrorPredictions(run.predictions, pairs)
+                : train::UnmirroredRows(run.predictions, pairs);
+      }
       runs.push_back(std::move(run));
     }
     if (!pairs.empty()) {
-      ground_truth = train::DirectRows(ground_truth, pairs);
-      std::cout << "tta=flip: " << pairs.size()
-                << " samples fused with their mirror images ("
-                << cache.num_samples - 2 * static_cast<int64_t>(pairs.size())
-                << " samples without a mirror pair not evaluated)\n";
+      const int64_t unpaired =
+          cache.num_samples - 2 * static_cast<int64_t>(pairs.size());
+      if (cmd.flip_tta) {
+        ground_truth = train::DirectRows(ground_truth, pairs);
+        std::cout << "tta=flip: " << pairs.size()
+                  << " samples fused with their mirror images (" << unpaired
+                  << " samples without a mirror pair not evaluated)\n";
+      } else {
+        ground_truth = train::UnmirroredRows(ground_truth, pairs);
+        std::cout << "the cache is flip-augmented: its " << pairs.size()
+                  << " mirror images are not evaluated as objects of their "
+                     "own (--tta=flip fuses them with the direct samples)\n";
+      }
     }
     std::vector<eval::NamedReport> reports;
     std::string error;

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The paper's ablations on the synthetic benchmark (issues 7 and 15,
 # docs/ablation.md), at the demo's defaults (apps/demo_command.cc):
-#   representation  the baseline's vs axis-angle, quaternion, 6D and SVD
+#   representation  the baseline's vs axis-angle, quaternion, 6D, SVD, bin + delta
 #   feature layer   fc6 vs fc7 vs pool5
 #   loss            MSE then geodesic vs MSE only vs geodesic only
 #   training data   both sets vs the real-like set vs the uniform set
@@ -21,14 +21,14 @@
 # the demo's):
 #   POSEREG [build/posereg]  MODEL [data/models/vggm_small.h5]
 #   SEEDS ["1 2 3"]  CLASSES [all]  HIDDEN [256,64]
-#   REPRESENTATION [svd]  the baseline's (fit --representation)
+#   REPRESENTATION [bin_delta24]  the baseline's (fit --representation)
 #   REAL_IMAGES [480]     per class, real-like poses (imagenet_train)
 #   RENDERED_IMAGES [80]  per class, uniform poses (synthetic_train)
 #   VAL_IMAGES [80]       per class, real-like poses (imagenet_val): the
 #                         validation split every fit selects on
 #   FINETUNE_IMAGES [3 x REAL_IMAGES]  per class, real-like poses
 #                         (finetune_train): seen by fine-tuning only
-#   WEIGHT_DECAY [1,10]   ceres: per-category candidates, chosen on validation
+#   WEIGHT_DECAY [0.01,0.1,1]  ceres: per-category candidates, chosen on validation
 #   TEST_POSES [../shared/data/pascal3d/voc12val_easy_poses.csv if present]
 #   TEST_IMAGES [60]      per class when there is no pose list
 #   BACKGROUNDS [auto]    render --backgrounds: the photo packages'
@@ -45,11 +45,11 @@ MODEL="${MODEL:-$ROOT/data/models/vggm_small.h5}"
 SEEDS="${SEEDS:-1 2 3}"
 CLASSES="${CLASSES:-all}"
 HIDDEN="${HIDDEN:-256,64}"
-REPRESENTATION="${REPRESENTATION:-svd}"
+REPRESENTATION="${REPRESENTATION:-bin_delta24}"
 REAL_IMAGES="${REAL_IMAGES:-480}"
 RENDERED_IMAGES="${RENDERED_IMAGES:-80}"
 VAL_IMAGES="${VAL_IMAGES:-80}"
-WEIGHT_DECAY="${WEIGHT_DECAY:-1,10}"
+WEIGHT_DECAY="${WEIGHT_DECAY:-0.01,0.1,1}"
 TEST_IMAGES="${TEST_IMAGES:-60}"
 FINETUNE_IMAGES="${FINETUNE_IMAGES:-$((3 * REAL_IMAGES))}"
 FINETUNE_EPOCHS="${FINETUNE_EPOCHS:-3}"
@@ -141,7 +141,7 @@ for seed in $SEEDS; do
     record "${experiment%%,*}" "${experiment#*,}" "$seed" "$base/eval"
   done
 
-  for representation in axis_angle quaternion 6d svd; do
+  for representation in axis_angle quaternion 6d svd bin_delta24; do
     [ "$representation" = "$REPRESENTATION" ] && continue
     fit "$representation" "$seed" "$(both fc6)" fc6 "${CERES_SOLVER[@]}" \
       --representation="$representation"

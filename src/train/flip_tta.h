@@ -49,6 +49,22 @@ std::vector<Row> DirectRows(const std::vector<Row>& all,
   return rows;
 }
 
+// Every row but the mirrored side of a pair (cache order kept): the
+// objects of a flip-augmented cache, each once, including those without a
+// mirror.
+template <typename Row>
+std::vector<Row> UnmirroredRows(const std::vector<Row>& all,
+                                const std::vector<MirrorPair>& pairs) {
+  std::vector<bool> mirrored(all.size(), false);
+  for (const MirrorPair& pair : pairs) mirrored[pair.mirrored] = true;
+  std::vector<Row> rows;
+  rows.reserve(all.size() - pairs.size());
+  for (size_t i = 0; i < all.size(); ++i) {
+    if (!mirrored[i]) rows.push_back(all[i]);
+  }
+  return rows;
+}
+
 // The matrix Fisher parameter of the product p(R | direct)
 // p(FlipRotation(R) | mirrored): direct + FlipRotation(mirrored) (below).
 Eigen::Matrix3d FuseDistributionWithMirror(const Eigen::Matrix3d& direct,

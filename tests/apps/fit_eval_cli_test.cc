@@ -229,7 +229,9 @@ TEST_F(FitEvalCliTest, HeadsAndCachesThatDoNotMatchAreRefused) {
 // R(-az, el, -theta). The synthetic features of the mirrored sample are an
 // independent noisy embedding, so fusing averages two estimates: the error
 // must not grow (it would explode if the mirror's prediction were not mapped
-// back). A cache without pairs is refused with a clear message.
+// back). Without --tta=flip the mirror images are not counted as test
+// objects of their own: both evaluations score the 160 direct samples. A
+// cache without pairs is refused with a clear message.
 TEST_F(FitEvalCliTest, EvalTtaFlipFusesMirrorPairs) {
   features::SyntheticCacheOptions o;
   o.class_names = {"car", "chair"};
@@ -254,16 +256,20 @@ TEST_F(FitEvalCliTest, EvalTtaFlipFusesMirrorPairs) {
                  &out),
       0)
       << out;
-  auto mean_mederr = [&](const std::string& subdir) {
+  auto run_json = [&](const std::string& subdir) {
     std::ifstream json_file(dir_ + "/" + subdir + "/results.json");
-    nlohmann::json json = nlohmann::json::parse(json_file);
-    return json["runs"][0]["mean_med_err_deg"].get<double>();
+    return nlohmann::json::parse(json_file)["runs"][0];
+  };
+  auto mean_mederr = [&](const std::string& subdir) {
+    return run_json(subdir)["mean_med_err_deg"].get<double>();
   };
   ASSERT_EQ(RunCommand("eval --heads=" + dir_ + "/heads_flip.h5 --cache=" +
                            dir_ + "/test_flip.h5 --out=" + dir_ + "/eval_plain",
                        &out),
             0)
       << out;
+  EXPECT_THAT(out, HasSubstr("its 160 mirror images are not evaluated"));
+  EXPECT_EQ(run_json("eval_plain")["num_samples"].get<int>(), 160);
   ASSERT_EQ(RunCommand("eval --tta=flip --heads=" + dir_ +
                            "/heads_flip.h5 --cache=" + dir_ +
                            "/test_flip.h5 --out=" + dir_ + "/eval_tta",
@@ -271,6 +277,7 @@ TEST_F(FitEvalCliTest, EvalTtaFlipFusesMirrorPairs) {
             0)
       << out;
   EXPECT_THAT(out, HasSubstr("tta=flip: 160 samples fused"));
+  EXPECT_EQ(run_json("eval_tta")["num_samples"].get<int>(), 160);
   const double plain = mean_mederr("eval_plain");
   const double tta = mean_mederr("eval_tta");
   std::printf("mean MedErr: plain %.3f deg, tta=flip %.3f deg\n", plain, tta);
