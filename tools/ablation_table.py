@@ -2,10 +2,11 @@
 """The ablation table of scripts/ablate.sh: one row per (experiment, variant),
 the mean, the sample standard deviation and the range (min-max) over the
 seeds of the mean-over-categories MedErr and Acc@pi/6 that `posereg eval`
-wrote to each run's results.json.
+wrote to each run's results.json; with --per_category, a second table of
+each category's MedErr, mean over the seeds.
 
   tools/ablation_table.py --runs=OUT/runs.csv --commit=HASH --settings=TEXT \
-      --out=OUT/ablation.md
+      [--per_category] --out=OUT/ablation.md
 """
 import argparse
 import csv
@@ -23,8 +24,11 @@ def main():
     p.add_argument("--runs", required=True, help="experiment,variant,seed,results CSV")
     p.add_argument("--commit", default="unknown")
     p.add_argument("--settings", default="")
+    p.add_argument("--per_category", action="store_true",
+                   help="also a table of per-category MedErr (mean over seeds)")
     p.add_argument("--out", required=True)
     args = p.parse_args()
+    per_category = {}  # (experiment, variant) -> {category: [MedErr per seed]}
 
     rows = {}  # (experiment, variant) -> list of (seed, mederr, acc)
     order = []
@@ -33,6 +37,10 @@ def main():
             with open(r["results"]) as results:
                 run = json.load(results)["runs"][0]
             key = (r["experiment"], r["variant"])
+            for category, metrics in run["per_category"].items():
+                if metrics is not None:
+                    per_category.setdefault(key, {}).setdefault(category, []).append(
+                        metrics["med_err_deg"])
             if key not in rows:
                 rows[key] = []
                 order.append(key)
@@ -77,6 +85,19 @@ def main():
     lines += ["", f"Means over the {', '.join(str(c) for c in sorted(categories))} "
               "categories present in the test set; per-seed, per-category figures in each "
               "run's results.json."]
+    if args.per_category:
+        categories_seen = []
+        for key in order:
+            for c in per_category.get(key, {}):
+                if c not in categories_seen:
+                    categories_seen.append(c)
+        lines += ["", "MedErr per category (deg), mean over the seeds:", "",
+                  "| experiment | variant | " + " | ".join(categories_seen) + " |",
+                  "|---|---|" + "---:|" * len(categories_seen)]
+        for key in order:
+            cells = [f"{statistics.mean(per_category[key][c]):.1f}"
+                     if c in per_category.get(key, {}) else "-" for c in categories_seen]
+            lines.append(f"| {key[0]} | {key[1]} | " + " | ".join(cells) + " |")
     text = "\n".join(lines) + "\n"
     with open(args.out, "w") as f:
         f.write(text)
