@@ -39,11 +39,12 @@ double Seconds(Clock::time_point since) {
   return std::chrono::duration<double>(Clock::now() - since).count();
 }
 
-// One object's two crops (direct, mirrored) and their labels.
+// One object's two crops (direct, mirrored) and their labels, built once
+// (a bin + delta head's targets with their pose bins).
 struct Sample {
   cv::Mat crop[2];
-  Eigen::Matrix3d rotation[2];
-  int head = 0;  // index into the model's heads
+  std::vector<RotationTarget> targets;  // direct, mirrored
+  int head = 0;                         // index into the model's heads
   // One of the objects whose crops give the heads' BatchNorm statistics
   // (FinetuneOptions::statistics_split).
   bool for_statistics = true;
@@ -423,7 +424,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
         s.for_statistics = for_statistics[i];
         for (int k = 0; k < 2; ++k) {
           sampler.Render(k, &s.crop[k]);
-          s.rotation[k] = sampler.label(k).rotation;
+          s.targets.emplace_back(sampler.label(k).rotation);
+          if (!head_bins[s.head].empty())
+            cost_functions::AssignPoseBin(head_bins[s.head], &s.targets[k]);
         }
         out->push_back(std::move(s));
       }
@@ -547,14 +550,9 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
     targets.reserve(batch);
     std::vector<double> weights(batch);
     network::Tensor grad(network::Shape{batch, model.output_dim()});
-    // A head's pose bins (null: none), and a target for its loss.
+    // A head's pose bins (null: none).
     auto bins_of = [&](int head) {
       return head_bins[head].empty() ? nullptr : &head_bins[head];
-    };
-    auto add_target = [&](const Eigen::Matrix3d& rotation, int head) {
-      targets.emplace_back(rotation);
-      if (bins_of(head))
-        cost_functions::AssignPoseBin(head_bins[head], &targets.back());
     };
 
     // Mean weighted loss over a set (direct crops), inference mode; with
@@ -577,7 +575,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           features::NormalizeCrop(s.crop[0], metadata.preprocessing,
                                   images.data() + r * crop_floats);
           class_ids[r] = s.head;
-          add_target(s.rotation[0], s.head);
+          targets.push_back(s.targets[0]);
           weights[r] = set_weight[s.head];
         }
         const network::Tensor view =
@@ -593,7 +591,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           errors[set[begin + r].head].push_back(eval::GeodesicErrorDegrees(
               cost_functions::OutputToRotation(heads.representation, out,
                                                bins_of(set[begin + r].head)),
-              set[begin + r].rotation[0]));
+              set[begin + r].targets[0].rotation));
         }
       }
       if (mederr) {
@@ -827,7 +825,7 @@ bool Finetune(const FinetuneOptions& o, FinetuneResult* result,
           features::NormalizeCrop(*crop, metadata.preprocessing,
                                   images.data() + r * crop_floats);
           class_ids[r] = s.head;
-          add_target(s.rotation[k], s.head);
+          targets.push_back(s.targets[k]);
           weights[r] = class_weight[s.head];
         }
         // Dropout masks depend only on (seed, epoch, batch): resumable.

@@ -21,6 +21,7 @@
 #include "src/eval/metrics.h"
 #include "src/so3/distance.h"
 #include "src/so3/matrix_fisher.h"
+#include "src/so3/rotation.h"
 #include "src/train/fit_log.h"
 #include "src/util/atomic_file.h"
 #include "src/util/csv.h"
@@ -61,17 +62,20 @@ void ScaleOutputLayer(network::Network* head, double scale) {
 void InitializeFromMeanRotation(const FitOptions& options,
                                 const ClassData& train,
                                 network::Network* head) {
-  cost_functions::RotationAveragingOptions averaging;
-  averaging.loss = cost_functions::RobustLoss::kCauchy;
-  averaging.loss_scale = 0.3;
-  // A category's rotations can be spread so widely that one refinement
-  // stops far from the minimum (rotation_averaging.h): every candidate
-  // start is screened, and the lower-cost refinement kept.
-  averaging.num_starts = 1 + cost_functions::kMaxInitCandidates;
-  const auto mean =
-      cost_functions::AverageRotations(train.rotations, {}, averaging);
-  const Eigen::Matrix3d R =
-      mean.success ? mean.rotation : Eigen::Matrix3d::Identity();
+  // The category's robust mean rotation (not needed by bin + delta heads,
+  // which start at their bins' prior instead).
+  auto mean_rotation = [&]() -> Eigen::Matrix3d {
+    cost_functions::RotationAveragingOptions averaging;
+    averaging.loss = cost_functions::RobustLoss::kCauchy;
+    averaging.loss_scale = 0.3;
+    // A category's rotations can be spread so widely that one refinement
+    // stops far from the minimum (rotation_averaging.h): every candidate
+    // start is screened, and the lower-cost refinement kept.
+    averaging.num_starts = 1 + cost_functions::kMaxInitCandidates;
+    const auto mean =
+        cost_functions::AverageRotations(train.rotations, {}, averaging);
+    return mean.success ? mean.rotation : Eigen::Matrix3d::Identity();
+  };
   network::ParameterT<float>* weight = RequireParameter(head, "fc_out.weight");
   network::ParameterT<float>* bias = RequireParameter(head, "fc_out.bias");
   for (int64_t k = 0; k < weight->value.size(); ++k) {
@@ -95,7 +99,7 @@ void InitializeFromMeanRotation(const FitOptions& options,
     }
   } else if (options.representation == RotationParam::kAxisAngle) {
     // pi tanh(b) = Log(R): b = atanh(Log(R) / pi), kept off tanh's flat tails.
-    const Eigen::Vector3d w = so3::Log(R);
+    const Eigen::Vector3d w = so3::Log(mean_rotation());
     for (int k = 0; k < 3; ++k) {
       bias->value.data()[k] = static_cast<float>(
           std::atanh(std::clamp(w(k) / so3::kPi, -0.95, 0.95)));
@@ -103,7 +107,8 @@ void InitializeFromMeanRotation(const FitOptions& options,
   } else {
     // Linear outputs: the bias is the mean rotation's own representation.
     double rep[cost_functions::kMaxOutputs];
-    cost_functions::RotationToOutput(options.representation, R, rep);
+    cost_functions::RotationToOutput(options.representation, mean_rotation(),
+                                     rep);
     for (int k = 0; k < cost_functions::NumOutputs(options.representation);
          ++k) {
       bias->value.data()[k] = static_cast<float>(rep[k]);
@@ -1547,9 +1552,7 @@ HeadSet LoadHeads(const std::string& path) {
         const Eigen::Matrix3d C =
             Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(
                 values.data() + 9 * k);
-        if (!C.allFinite() ||
-            (C.transpose() * C - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
-            C.determinant() < 0) {
+        if (!so3::IsRotation(C)) {
           throw std::runtime_error(path + ": " + name + ": centre " +
                                    std::to_string(k) + " is not a rotation");
         }
