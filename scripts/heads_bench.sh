@@ -15,6 +15,8 @@
 #   FEATURE_DIM [128]  EMBEDDING_DIM [64]  NOISE [0.05]  HIDDEN [256,64]
 #   WEIGHT_DECAY []       fit --weight_decay (candidates chosen per category
 #                         on validation, e.g. 0.01,0.1,1,10); empty: none
+#   FIT_ARGS []           more fit flags, e.g. the demo's
+#                         "--stage1_iterations=50 --stage2_iterations=150"
 #   TRAIN_CACHE VAL_CACHE TEST_CACHE []  existing caches (e.g. the demo's
 #                         train_fc6.h5, val_fc6.h5, test_fc6.h5) instead of
 #                         synth-cache ones: every seed fits on the same rows
@@ -47,6 +49,7 @@ if [ -n "$TRAIN_CACHE$VAL_CACHE$TEST_CACHE" ]; then
   done
 fi
 decay=(); [ -n "$WEIGHT_DECAY" ] && decay=(--weight_decay="$WEIGHT_DECAY")
+read -r -a fit_args <<< "${FIT_ARGS:-}"
 cache() {  # file per_class sample_seed
   [ -n "$TRAIN_CACHE" ] && return
   [ -f "$OUT/$1" ] || "$POSEREG" synth-cache --out="$OUT/$1" --class_names="$CLASSES" \
@@ -66,7 +69,7 @@ for seed in $SEEDS; do
     if [ ! -f "$dir/heads.h5" ]; then
       echo "[heads_bench] $SOLVER $rep seed $seed"
       start=$(date +%s%N)
-      "$POSEREG" fit --cache="$train" --val_cache="$val" "${decay[@]}" \
+      "$POSEREG" fit --cache="$train" --val_cache="$val" "${decay[@]}" "${fit_args[@]}" \
         --solver="$SOLVER" --representation="$rep" --hidden="$HIDDEN" --seed="$seed" \
         --out="$dir/heads.h5" --quiet > "$dir/fit.log"
       ms=$(( ($(date +%s%N) - start) / 1000000 ))
@@ -87,6 +90,6 @@ print(sum(sizes) // len(f['heads']))" "$dir/heads.h5")
 done
 COMMIT="$(git -C "$ROOT" rev-parse --short HEAD 2>/dev/null || echo unknown)"
 /usr/bin/python3 "$ROOT/tools/ablation_table.py" --runs="$RUNS" --commit="$COMMIT" \
-  --settings="$(if [ -n "$TRAIN_CACHE" ]; then echo "caches $TRAIN_CACHE / $VAL_CACHE / $TEST_CACHE"; else echo "synth-cache: classes $CLASSES, $TRAIN train / $VAL validation / $TEST test rows per class, features $FEATURE_DIM (embedding $EMBEDDING_DIM, noise $NOISE), PASCAL3D+-like viewpoints"; fi); head $HIDDEN, solver $SOLVER with the best validation iterate, weight decay ${WEIGHT_DECAY:-none}; seeds $SEEDS" \
+  --settings="$(if [ -n "$TRAIN_CACHE" ]; then echo "caches $TRAIN_CACHE / $VAL_CACHE / $TEST_CACHE"; else echo "synth-cache: classes $CLASSES, $TRAIN train / $VAL validation / $TEST test rows per class, features $FEATURE_DIM (embedding $EMBEDDING_DIM, noise $NOISE), PASCAL3D+-like viewpoints"; fi); head $HIDDEN, solver $SOLVER with the best validation iterate, weight decay ${WEIGHT_DECAY:-none}${FIT_ARGS:+, $FIT_ARGS}; seeds $SEEDS" \
   --per_category --out="$OUT/heads.md"
 echo "[heads_bench] done: $OUT/heads.md"
