@@ -13,7 +13,9 @@
 // prediction is fused with its mirror image's (src/train/flip_tta.h) and
 // only the un-flipped samples are evaluated; without it a flip-augmented
 // cache's mirror images are left out. --heads selects the head mode
-// and refuses --predictions and --ground_truth.
+// and refuses --predictions, --ground_truth, --units and --id_columns.
+// Both modes also write per_sample.csv (eval::PerSampleCsv) beside the
+// tables.
 #include <iostream>
 #include <optional>
 #include <set>
@@ -35,8 +37,8 @@
 namespace posereg::apps {
 namespace {
 
-// --out: the output directory for results.md, results.csv, results.json and
-// medErr.png (created if needed).
+// --out: the output directory for results.md, results.csv, results.json,
+// medErr.png and per_sample.csv (created if needed).
 struct EvalCommandOptions {
   std::string out;
   std::string heads;
@@ -45,6 +47,9 @@ struct EvalCommandOptions {
   std::string ground_truth;
   std::string names;
   bool flip_tta = false;  // --tta=flip
+  // --units=degrees|radians for the CSVs' azimuth/elevation/theta columns.
+  eval::AngleUnits units = eval::AngleUnits::kUnspecified;
+  std::string id_columns;  // --id_columns=a,b
 
   void AddFlags(FlagTable* flags);
   // Empty when the options can run, else one line naming the flag: the
@@ -59,13 +64,38 @@ void EvalCommandOptions::AddFlags(FlagTable* flags) {
   AddSharedFlag(flags, "cache", &cache);
   flags->Add("predictions", &predictions,
              "Comma-separated prediction CSVs, one per run (columns "
-             "sample_id,class and azimuth,elevation,theta in degrees or "
-             "r11..r33)");
+             "sample_id,class and azimuth,elevation,theta or r11..r33; see "
+             "docs/eval.md for the aliases)");
   flags->Add("ground_truth", &ground_truth,
              "Ground-truth CSV in the same format as the predictions");
   flags->Add("names", &names,
              "Comma-separated run names for the table rows (default: the "
              "prediction file names without directory and extension)");
+  flags->AddCustom(
+      "units",
+      {"string",
+       [this](const std::string& text, std::string* error) {
+         if (text == "degrees") {
+           units = eval::AngleUnits::kDegrees;
+         } else if (text == "radians") {
+           units = eval::AngleUnits::kRadians;
+         } else {
+           *error = "unknown value '" + text + "' (degrees, radians)";
+           return false;
+         }
+         return true;
+       },
+       [this] { return std::string(eval::AngleUnitsName(units)); }},
+      "Unit of the CSVs' azimuth,elevation,theta columns, predictions and "
+      "ground truth: degrees or radians. Columns named azimuth_deg, ... or "
+      "azimuth_rad, ... state their own (it must agree). Unset: degrees, "
+      "but a file whose every angle lies in [-2 pi, 2 pi] is refused");
+  flags->Add("id_columns", &id_columns,
+             "Comma-separated columns joined with '_' into the sample id of "
+             "the CSVs that hold them (their sample_id column, if any, is "
+             "then ignored), e.g. voc_image_id,object_index for the PASCAL3D+ "
+             "pose list: '2008_000021' and '1' give '2008_000021_1', the "
+             "project's id of that VOC object");
   AddTtaFlag(flags, &flip_tta,
              "Test-time augmentation with --heads: none, or flip (fuse each "
              "sample's prediction with its mirror image's, mapped back "
@@ -100,6 +130,7 @@ struct EvalOptions {
   std::string ground_truth_path;
   std::vector<std::string> names;  // one per prediction file
   std::string output_directory;
+  eval::PoseCsvOptions csv;  // for every CSV read
   EvalCommandOptions flags;  // as given, for the messages
 
   static EvalOptions FromFlags(const EvalCommandOptions& cmd) {
@@ -114,6 +145,8 @@ struct EvalOptions {
       }
     }
     options.output_directory = cmd.out;
+    options.csv.units = cmd.units;
+    options.csv.id_columns = SplitList(cmd.id_columns);
     return options;
   }
 
@@ -134,6 +167,17 @@ struct EvalOptions {
       return "--names='" + flags.names + "' has " +
              std::to_string(names.size()) + " names for " +
              std::to_string(prediction_paths.size()) + " prediction files";
+    }
+    std::set<std::string> id_columns;
+    for (const std::string& column : csv.id_columns) {
+      if (column.empty()) {
+        return "--id_columns='" + flags.id_columns +
+               "': empty column name in the list";
+      }
+      if (!id_columns.insert(column).second) {
+        return "--id_columns='" + flags.id_columns + "': column '" + column +
+               "' appears twice";
+      }
     }
     std::set<std::string> seen;
     for (const std::string& name : names) {
@@ -173,17 +217,24 @@ bool EvaluateRuns(const std::vector<Run>& runs,
   return true;
 }
 
+// Writes the five outputs (the runs' predictions go to per_sample.csv) and
+// prints the tables.
 int WriteAndPrint(const std::vector<eval::NamedReport>& reports,
+                  std::vector<Run> runs,
+                  const std::vector<eval::PoseGroundTruth>& ground_truth,
                   const std::string& output_directory) {
+  std::vector<std::vector<eval::PosePrediction>> predictions;
+  for (Run& run : runs) predictions.push_back(std::move(run.predictions));
   std::string error;
-  if (!eval::WriteEvalResults(output_directory, reports, &error)) {
+  if (!eval::WriteEvalResults(output_directory, reports, predictions,
+                              ground_truth, &error)) {
     return Fail(error);
   }
   std::cout << eval::ResultsMarkdown(reports);
   std::cout << "\nWrote " << output_directory << "/{"
             << eval::kResultsMarkdownFile << "," << eval::kResultsCsvFile << ","
             << eval::kResultsJsonFile << "," << eval::kMedianErrorChartFile
-            << "}" << std::endl;
+            << "," << eval::kPerSampleFile << "}" << std::endl;
   return 0;
 }
 
@@ -197,6 +248,10 @@ std::string EvalCommandOptions::Check() const {
   if (!predictions.empty() || !ground_truth.empty()) {
     return "give either --heads with --cache, or --predictions with "
            "--ground_truth";
+  }
+  if (units != eval::AngleUnits::kUnspecified || !id_columns.empty()) {
+    return "--units and --id_columns apply to --predictions and "
+           "--ground_truth CSVs, not to --heads";
   }
   if (num_names != head_paths.size()) {
     return "--names has " + std::to_string(num_names) + " names for " +
@@ -240,9 +295,8 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
           train::PredictCacheWithHeads(heads, head_paths[h], cache, cmd.cache);
       if (!pairs.empty()) {
         run.predictions =
-            cmd.flip_tta
-                ? train::FuseMirrorPredictions(run.predictions, pairs)
-                : train::UnmirroredRows(run.predictions, pairs);
+            cmd.flip_tta ? train::FuseMirrorPredictions(run.predictions, pairs)
+                         : train::UnmirroredRows(run.predictions, pairs);
       }
       runs.push_back(std::move(run));
     }
@@ -264,7 +318,7 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
     std::vector<eval::NamedReport> reports;
     std::string error;
     if (!EvaluateRuns(runs, ground_truth, &reports, &error)) return Fail(error);
-    return WriteAndPrint(reports, cmd.out);
+    return WriteAndPrint(reports, std::move(runs), ground_truth, cmd.out);
   } catch (const std::exception& e) {
     return Fail(std::string("eval: ") + e.what());
   }
@@ -277,12 +331,17 @@ int RunEval(int argc, char** argv) {
   if (!cmd.heads.empty()) return RunEvalHeads(cmd);
   const EvalOptions options = EvalOptions::FromFlags(cmd);
 
+  // The readers' notes (ignored columns) are printed once every file was
+  // read and matched: bad input still gets one line.
+  std::vector<std::string> notes;
   std::string error;
   std::vector<eval::PoseGroundTruth> ground_truth;
-  if (!eval::ReadGroundTruthCsv(options.ground_truth_path, &ground_truth,
-                                &error)) {
+  eval::PoseCsvInfo info;
+  if (!eval::ReadGroundTruthCsv(options.ground_truth_path, options.csv,
+                                &ground_truth, &error, &info)) {
     return Fail(error);
   }
+  notes.insert(notes.end(), info.notes.begin(), info.notes.end());
   if (ground_truth.empty()) {
     return Fail(options.ground_truth_path + ": no samples after the header");
   }
@@ -290,32 +349,40 @@ int RunEval(int argc, char** argv) {
   for (size_t i = 0; i < options.prediction_paths.size(); ++i) {
     Run run;
     run.name = options.names[i];
-    if (!eval::ReadPredictionsCsv(options.prediction_paths[i], &run.predictions,
-                                  &error)) {
+    if (!eval::ReadPredictionsCsv(options.prediction_paths[i], options.csv,
+                                  &run.predictions, &error, &info)) {
       return Fail(error);
     }
+    notes.insert(notes.end(), info.notes.begin(), info.notes.end());
     runs.push_back(std::move(run));
   }
   std::vector<eval::NamedReport> reports;
   if (!EvaluateRuns(runs, ground_truth, &reports, &error)) return Fail(error);
-  return WriteAndPrint(reports, options.output_directory);
+  for (const std::string& note : notes) std::cout << note << "\n";
+  return WriteAndPrint(reports, std::move(runs), ground_truth,
+                       options.output_directory);
 }
 
 POSEREG_COMMAND(
     60, "eval", "MedErr and Acc@pi/6 per category, paper tables and a chart",
     "posereg eval --predictions=PRED.csv[,PRED2.csv...] --ground_truth=GT.csv "
-    "[--names=a,b] --out=DIR\n"
+    "[--units=degrees|radians] [--id_columns=a,b] [--names=a,b] --out=DIR\n"
     "posereg eval --heads=HEADS.h5[,HEADS2.h5...] --cache=TEST.h5 "
     "[--tta=flip] [--names=a,b] --out=DIR\n\n"
-    "CSV columns: sample_id,class then azimuth,elevation,theta (degrees) or\n"
-    "r11,...,r33 (row-major R = Rz(theta) Rx(elevation - pi/2) Rz(-azimuth));\n"
-    "the form is read from the header. Every ground-truth sample needs "
-    "exactly\n"
-    "one prediction of the same class. Error = |Log(R_gt^T R_pred)| in\n"
-    "degrees; MedErr = median per category, Acc@pi/6 = fraction <= 30 deg;\n"
-    "'mean' = mean over the categories present (the paper's number when all\n"
-    "12 are). Writes DIR/results.md, results.csv, results.json, medErr.png\n"
-    "and prints the Markdown tables.",
+    "CSV (RFC 4180, quoted fields allowed) columns: sample_id (or id),\n"
+    "class (or class_name, category), then azimuth,elevation,theta (unit:\n"
+    "--units; azimuth_deg,... or azimuth_rad,... state it) or r11,...,r33\n"
+    "(row-major R = Rz(theta) Rx(elevation - pi/2) Rz(-azimuth), 4 printed\n"
+    "decimals suffice); the form is read from the header, other columns are\n"
+    "ignored (a note lists them). --id_columns=voc_image_id,object_index\n"
+    "joins columns with '_' into the sample id (the project's VOC object\n"
+    "ids), e.g. for the PASCAL3D+ pose list. Every ground-truth sample needs\n"
+    "exactly one prediction of the same class. Error = |Log(R_gt^T R_pred)|\n"
+    "in degrees; MedErr = median per category, Acc@pi/6 = fraction <= 30\n"
+    "deg; 'mean' = mean over the categories present (the paper's number when\n"
+    "all 12 are). Writes DIR/results.md, results.csv, results.json,\n"
+    "medErr.png, per_sample.csv (every sample's error and angles) and\n"
+    "prints the Markdown tables.",
     RunEval);
 
 }  // namespace

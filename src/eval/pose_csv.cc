@@ -9,12 +9,14 @@
 #include <cstdlib>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <unordered_map>
 
 #include "src/data/pascal3d_types.h"
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
+#include "src/util/csv.h"
 
 namespace posereg::eval {
 namespace {
@@ -23,6 +25,51 @@ constexpr std::array<const char*, 3> kAngleColumns = {"azimuth", "elevation",
                                                       "theta"};
 constexpr std::array<const char*, 9> kMatrixColumns = {
     "r11", "r12", "r13", "r21", "r22", "r23", "r31", "r32", "r33"};
+
+// A header name (lower case) and the quantity it stands for.
+struct Alias {
+  const char* name;
+  const char* canonical;
+  AngleUnits units;  // stated by the name, angle columns only
+};
+
+constexpr AngleUnits kNone = AngleUnits::kUnspecified;
+constexpr AngleUnits kDeg = AngleUnits::kDegrees;
+constexpr AngleUnits kRad = AngleUnits::kRadians;
+
+// The header comment's table.
+constexpr std::array<Alias, 25> kAliases = {{
+    {"sample_id", "sample_id", kNone},
+    {"id", "sample_id", kNone},
+    {"class", "class", kNone},
+    {"class_name", "class", kNone},
+    {"category", "class", kNone},
+    {"category_name", "class", kNone},
+    {"cls", "class", kNone},
+    {"azimuth", "azimuth", kNone},
+    {"azimuth_deg", "azimuth", kDeg},
+    {"azimuth_rad", "azimuth", kRad},
+    {"elevation", "elevation", kNone},
+    {"elevation_deg", "elevation", kDeg},
+    {"elevation_rad", "elevation", kRad},
+    {"theta", "theta", kNone},
+    {"theta_deg", "theta", kDeg},
+    {"theta_rad", "theta", kRad},
+    {"r11", "r11", kNone},
+    {"r12", "r12", kNone},
+    {"r13", "r13", kNone},
+    {"r21", "r21", kNone},
+    {"r22", "r22", kNone},
+    {"r23", "r23", kNone},
+    {"r31", "r31", kNone},
+    {"r32", "r32", kNone},
+    {"r33", "r33", kNone},
+}};
+
+// Columns that hold a VOC object's image and index, for the hint that
+// --id_columns builds the sample id from them.
+constexpr std::array<const char*, 4> kIdPartColumns = {
+    "voc_image_id", "image_id", "object_index", "object_id"};
 
 std::string Trim(const std::string& s) {
   size_t begin = 0, end = s.size();
@@ -39,13 +86,13 @@ std::string Lower(std::string s) {
   return s;
 }
 
-std::vector<std::string> SplitFields(const std::string& line) {
-  std::vector<std::string> fields;
-  std::string field;
-  std::istringstream in(line);
-  while (std::getline(in, field, ',')) fields.push_back(Trim(field));
-  if (!line.empty() && line.back() == ',') fields.push_back("");
-  return fields;
+std::string Join(const std::vector<std::string>& items, const char* sep) {
+  std::string out;
+  for (size_t i = 0; i < items.size(); ++i) {
+    if (i > 0) out += sep;
+    out += items[i];
+  }
+  return out;
 }
 
 std::string ClassList() {
@@ -57,6 +104,99 @@ std::string ClassList() {
   return list;
 }
 
+const Alias* FindAlias(const std::string& lower_name) {
+  for (const Alias& alias : kAliases) {
+    if (lower_name == alias.name) return &alias;
+  }
+  return nullptr;
+}
+
+// Records of an RFC 4180 text, each split by util::SplitCsvRecord. A quoted
+// field may hold line breaks: physical lines are joined (with "\n") while
+// the record holds an odd number of double quotes, i.e. while a quoted field
+// is open (inside quotes every literal quote is doubled, so the count is
+// even exactly when no field is open).
+class CsvRecords {
+ public:
+  explicit CsvRecords(std::string text) : text_(std::move(text)) {
+    if (text_.rfind("\xEF\xBB\xBF", 0) == 0) pos_ = 3;  // UTF-8 BOM
+  }
+
+  // Where an open quote that is never closed starts.
+  struct OpenQuote {
+    int line = 0;   // physical line of the quote
+    int field = 0;  // zero-based field index in the record
+  };
+
+  enum class Status { kRecord, kEnd, kUnterminated, kMalformed };
+
+  // The next record that is not blank: its fields (trimmed) and first line.
+  // kUnterminated fills *open; kMalformed sets *problem
+  // (util::SplitCsvRecord's words).
+  Status Next(std::vector<std::string>* fields, int* first_line,
+              OpenQuote* open, std::string* problem) {
+    std::string record;
+    while (NextLine(&record)) {
+      *first_line = line_;
+      while (QuoteCount(record) % 2 == 1) {
+        std::string more;
+        if (!NextLine(&more)) {
+          *open = FindOpenQuote(record, *first_line);
+          return Status::kUnterminated;
+        }
+        record += "\n" + more;
+      }
+      if (Trim(record).empty()) continue;
+      if (!util::SplitCsvRecord(record, fields, problem)) {
+        return Status::kMalformed;
+      }
+      for (std::string& field : *fields) field = Trim(field);
+      return Status::kRecord;
+    }
+    return Status::kEnd;
+  }
+
+ private:
+  // One physical line without its "\n" and a "\r" before it.
+  bool NextLine(std::string* line) {
+    if (pos_ >= text_.size()) return false;
+    size_t end = text_.find('\n', pos_);
+    if (end == std::string::npos) end = text_.size();
+    *line = text_.substr(pos_, end - pos_);
+    if (!line->empty() && line->back() == '\r') line->pop_back();
+    pos_ = end + 1;
+    ++line_;
+    return true;
+  }
+
+  static size_t QuoteCount(const std::string& s) {
+    return static_cast<size_t>(std::count(s.begin(), s.end(), '"'));
+  }
+
+  // The quote that opened the field still open at the end of `record`:
+  // quotes toggle inside/outside, commas outside separate fields.
+  static OpenQuote FindOpenQuote(const std::string& record, int first_line) {
+    bool inside = false;
+    int line = first_line, field = 0;
+    OpenQuote open{first_line, 0};
+    for (char c : record) {
+      if (c == '"') {
+        inside = !inside;
+        if (inside) open = {line, field};
+      } else if (c == ',' && !inside) {
+        ++field;
+      } else if (c == '\n') {
+        ++line;
+      }
+    }
+    return open;
+  }
+
+  std::string text_;
+  size_t pos_ = 0;
+  int line_ = 0;
+};
+
 // One parsed data row, before it becomes a prediction or a ground truth.
 struct PoseRow {
   std::string sample_id;
@@ -67,34 +207,54 @@ struct PoseRow {
 
 class PoseCsvReader {
  public:
-  explicit PoseCsvReader(const std::string& path) : path_(path) {}
+  PoseCsvReader(const std::string& path, const PoseCsvOptions& options)
+      : path_(path), options_(options) {
+    for (const std::string& name : options.id_columns) {
+      id_names_.push_back(Lower(Trim(name)));
+    }
+  }
 
-  bool Read(std::vector<PoseRow>* rows, std::string* error, PoseCsvForm* form) {
-    std::ifstream in(path_);
+  bool Read(std::vector<PoseRow>* rows, std::string* error, PoseCsvInfo* info) {
+    std::ifstream in(path_, std::ios::binary);
     if (!in) return Fail(0, "", "cannot open the file", error);
-    std::string line;
-    int line_number = 0;
+    std::stringstream text;
+    text << in.rdbuf();
+    CsvRecords records(text.str());
+    std::vector<std::string> fields;
+    int line = 0;
     bool have_header = false;
     std::unordered_map<std::string, int> first_line_of_id;
-    while (std::getline(in, line)) {
-      ++line_number;
-      if (!line.empty() && line.back() == '\r') line.pop_back();
-      if (line_number == 1 && line.rfind("\xEF\xBB\xBF", 0) == 0) {
-        line = line.substr(3);  // UTF-8 byte-order mark
+    for (;;) {
+      CsvRecords::OpenQuote open;
+      std::string problem;
+      const CsvRecords::Status status =
+          records.Next(&fields, &line, &open, &problem);
+      if (status == CsvRecords::Status::kEnd) break;
+      if (status == CsvRecords::Status::kUnterminated) {
+        const std::string field =
+            !have_header ? "column " + std::to_string(open.field + 1)
+            : open.field < static_cast<int>(header_.size())
+                ? header_[open.field]
+                : "";
+        return Fail(open.line, field,
+                    "the double quote opening this field is never closed "
+                    "(a quoted field ends at the next single '\"'; a quote "
+                    "inside it is written '\"\"')",
+                    error);
       }
-      if (Trim(line).empty()) continue;
-      const std::vector<std::string> fields = SplitFields(line);
+      if (status == CsvRecords::Status::kMalformed) {
+        return Fail(line, "", "malformed quoted field: " + problem, error);
+      }
       if (!have_header) {
-        if (!ParseHeader(fields, line_number, error)) return false;
+        if (!ParseHeader(fields, line, error)) return false;
         have_header = true;
         continue;
       }
       PoseRow row;
-      if (!ParseRow(fields, line_number, &row, error)) return false;
-      auto [it, inserted] =
-          first_line_of_id.emplace(row.sample_id, line_number);
+      if (!ParseRow(fields, line, &row, error)) return false;
+      auto [it, inserted] = first_line_of_id.emplace(row.sample_id, line);
       if (!inserted) {
-        return Fail(line_number, "sample_id",
+        return Fail(line, IdFieldName(),
                     "duplicate sample '" + row.sample_id + "' (first on line " +
                         std::to_string(it->second) + ")",
                     error);
@@ -107,7 +267,28 @@ class PoseCsvReader {
                   "azimuth,elevation,theta' or 'sample_id,class,r11,...,r33'",
                   error);
     }
-    if (form != nullptr) *form = form_;
+    if (form_ == PoseCsvForm::kViewpointDegrees && units_assumed_ &&
+        !rows->empty() && max_abs_angle_ <= 2 * so3::kPi) {
+      return Fail(header_line_, Join(angle_names_, ","),
+                  "every angle of the file's " + std::to_string(rows->size()) +
+                      " rows lies in [-2 pi, 2 pi], as radians would, and no "
+                      "unit was given (degrees are assumed): pass "
+                      "--units=radians if they are radians, or "
+                      "--units=degrees if they are degrees",
+                  error);
+    }
+    if (info != nullptr) {
+      info->form = form_;
+      info->units = form_ == PoseCsvForm::kViewpointDegrees
+                        ? units_
+                        : AngleUnits::kUnspecified;
+      info->ignored_columns = ignored_;
+      info->notes.clear();
+      if (!ignored_.empty()) {
+        info->notes.push_back(path_ + ": ignoring columns " +
+                              Join(ignored_, ", "));
+      }
+    }
     return true;
   }
 
@@ -124,18 +305,46 @@ class PoseCsvReader {
     return false;
   }
 
+  std::string IdFieldName() const {
+    if (id_column_ >= 0) return header_[id_column_];
+    std::vector<std::string> names;
+    for (int c : id_part_columns_) names.push_back(header_[c]);
+    return Join(names, "+");
+  }
+
+  // The header's columns: known quantities (by alias), id columns, and the
+  // rest ignored. Sets the form, the columns to read and the unit.
   bool ParseHeader(const std::vector<std::string>& fields, int line,
                    std::string* error) {
+    header_line_ = line;
+    header_ = fields;
+    num_columns_ = static_cast<int>(fields.size());
+    // Lower-case name -> column, for the id columns.
+    std::map<std::string, int> column_of_name;
+    // Canonical quantity -> column.
     std::map<std::string, int> column_of;
+    std::vector<bool> known(fields.size(), false);
     for (size_t i = 0; i < fields.size(); ++i) {
       const std::string name = Lower(fields[i]);
-      if (name.empty()) {
-        return Fail(line, "header",
-                    "column " + std::to_string(i + 1) + " has an empty name",
-                    error);
+      const int column = static_cast<int>(i);
+      if (!name.empty() && !column_of_name.emplace(name, column).second) {
+        if (FindAlias(name) != nullptr ||
+            std::find(id_names_.begin(), id_names_.end(), name) !=
+                id_names_.end()) {
+          return Fail(line, fields[i], "column appears twice in the header",
+                      error);
+        }
       }
-      if (!column_of.emplace(name, static_cast<int>(i)).second) {
-        return Fail(line, name, "column appears twice in the header", error);
+      const Alias* alias = FindAlias(name);
+      if (alias == nullptr) continue;
+      known[i] = true;
+      auto [it, inserted] = column_of.emplace(alias->canonical, column);
+      if (!inserted) {
+        return Fail(line, fields[i],
+                    "gives '" + std::string(alias->canonical) +
+                        "' again (column " + std::to_string(it->second + 1) +
+                        " is '" + fields[it->second] + "')",
+                    error);
       }
     }
     auto has = [&](const char* name) { return column_of.count(name) > 0; };
@@ -150,14 +359,24 @@ class PoseCsvReader {
                   error);
     }
     if (!any_angle && !any_matrix) {
+      std::string hint;
+      if (column_of_name.count("az") || column_of_name.count("el")) {
+        hint =
+            "; az/el/ct are not read as azimuth/elevation/theta (the seed "
+            "paper's R(az, el, ct) = Rz(ct) Rx(el) Rz(az) is another "
+            "parameterisation): name the columns azimuth,elevation,theta if "
+            "they follow R = Rz(theta) Rx(elevation - pi/2) Rz(-azimuth)";
+      }
       return Fail(line, "header",
-                  "needs columns azimuth,elevation,theta (degrees) or "
-                  "r11,...,r33 after sample_id,class",
+                  "needs columns azimuth,elevation,theta (or azimuth_deg, "
+                  "..., azimuth_rad, ...) or r11,...,r33 beside the sample "
+                  "id and class" +
+                      hint,
                   error);
     }
     form_ = any_angle ? PoseCsvForm::kViewpointDegrees
                       : PoseCsvForm::kRotationMatrix;
-    std::vector<const char*> required = {"sample_id", "class"};
+    std::vector<const char*> required = {"class"};
     if (any_angle) {
       required.insert(required.end(), kAngleColumns.begin(),
                       kAngleColumns.end());
@@ -166,30 +385,134 @@ class PoseCsvReader {
                       kMatrixColumns.end());
     }
     value_columns_.clear();
+    angle_names_.clear();
     for (const char* name : required) {
       auto it = column_of.find(name);
       if (it == column_of.end()) {
         return Fail(line, name, "missing column in the header", error);
       }
-      if (std::string(name) == "sample_id") {
-        id_column_ = it->second;
-      } else if (std::string(name) == "class") {
+      if (std::string(name) == "class") {
         class_column_ = it->second;
       } else {
-        value_columns_.push_back({name, it->second});
+        value_columns_.push_back({fields[it->second], it->second});
+        if (any_angle) angle_names_.push_back(fields[it->second]);
       }
     }
-    for (const auto& [name, index] : column_of) {
-      if (std::find_if(required.begin(), required.end(), [&](const char* r) {
-            return name == r;
-          }) == required.end()) {
-        return Fail(line, name,
-                    "unknown column (expected sample_id, class and "
-                    "azimuth,elevation,theta or r11..r33)",
+    if (!ParseIdColumns(fields, line, column_of, column_of_name, &known,
+                        error)) {
+      return false;
+    }
+    if (any_angle && !ParseUnits(fields, line, column_of, error)) return false;
+    ignored_.clear();
+    for (size_t i = 0; i < fields.size(); ++i) {
+      if (known[i]) continue;
+      ignored_.push_back(fields[i].empty()
+                             ? "(unnamed column " + std::to_string(i + 1) + ")"
+                             : fields[i]);
+    }
+    return true;
+  }
+
+  // The sample id: the sample id column, or options_.id_columns joined (see
+  // the header comment). Marks the id columns known; an unused sample id
+  // column stays unknown (ignored).
+  bool ParseIdColumns(const std::vector<std::string>& fields, int line,
+                      const std::map<std::string, int>& column_of,
+                      const std::map<std::string, int>& column_of_name,
+                      std::vector<bool>* known, std::string* error) {
+    id_column_ = -1;
+    id_part_columns_.clear();
+    std::vector<std::string> missing;
+    for (size_t k = 0; k < id_names_.size(); ++k) {
+      auto it = column_of_name.find(id_names_[k]);
+      if (it == column_of_name.end()) {
+        missing.push_back(options_.id_columns[k]);
+      } else {
+        id_part_columns_.push_back(it->second);
+      }
+    }
+    auto sample_id = column_of.find("sample_id");
+    if (!options_.id_columns.empty() && !id_part_columns_.empty()) {
+      if (!missing.empty()) {
+        return Fail(line, missing.front(),
+                    "missing column in the header (--id_columns=" +
+                        Join(options_.id_columns, ",") + " names it)",
                     error);
       }
+      if (sample_id != column_of.end()) (*known)[sample_id->second] = false;
+      for (int c : id_part_columns_) (*known)[c] = true;
+      return true;
     }
-    num_columns_ = static_cast<int>(fields.size());
+    id_part_columns_.clear();
+    if (sample_id != column_of.end()) {
+      id_column_ = sample_id->second;
+      return true;
+    }
+    if (!options_.id_columns.empty()) {
+      return Fail(line, "sample_id",
+                  "missing column in the header (or 'id'), and none of "
+                  "--id_columns=" +
+                      Join(options_.id_columns, ",") + " is there either",
+                  error);
+    }
+    std::vector<std::string> parts;
+    for (const std::string& name : fields) {
+      if (std::find(kIdPartColumns.begin(), kIdPartColumns.end(),
+                    Lower(name)) != kIdPartColumns.end()) {
+        parts.push_back(name);
+      }
+    }
+    if (parts.empty()) {
+      return Fail(line, "sample_id",
+                  "missing column in the header (or 'id'; --id_columns=a,b "
+                  "builds the id from other columns, joined with '_')",
+                  error);
+    }
+    return Fail(line, "sample_id",
+                "missing column in the header (or 'id'); build the id from " +
+                    Join(parts, " and ") +
+                    " with --id_columns=" + Join(parts, ",") +
+                    " (joined with '_', as the project names VOC objects)",
+                error);
+  }
+
+  // The unit of the angle columns: stated by their names, options_.units,
+  // or assumed degrees.
+  bool ParseUnits(const std::vector<std::string>& fields, int line,
+                  const std::map<std::string, int>& column_of,
+                  std::string* error) {
+    std::optional<std::pair<AngleUnits, int>> stated;  // unit, column
+    for (const char* name : kAngleColumns) {
+      const int c = column_of.at(name);
+      const AngleUnits units = FindAlias(Lower(fields[c]))->units;
+      if (units == AngleUnits::kUnspecified) continue;
+      if (stated && stated->first != units) {
+        return Fail(line, fields[c],
+                    std::string("the column name says ") +
+                        AngleUnitsName(units) + " but '" +
+                        fields[stated->second] + "' says " +
+                        AngleUnitsName(stated->first) + "; one unit per file",
+                    error);
+      }
+      if (!stated) stated = {units, c};
+    }
+    units_assumed_ = false;
+    if (stated) {
+      if (options_.units != AngleUnits::kUnspecified &&
+          options_.units != stated->first) {
+        return Fail(line, fields[stated->second],
+                    std::string("--units=") + AngleUnitsName(options_.units) +
+                        " was given but the column name says " +
+                        AngleUnitsName(stated->first),
+                    error);
+      }
+      units_ = stated->first;
+    } else if (options_.units != AngleUnits::kUnspecified) {
+      units_ = options_.units;
+    } else {
+      units_ = AngleUnits::kDegrees;
+      units_assumed_ = true;
+    }
     return true;
   }
 
@@ -210,7 +533,7 @@ class PoseCsvReader {
   }
 
   bool ParseRow(const std::vector<std::string>& fields, int line, PoseRow* row,
-                std::string* error) const {
+                std::string* error) {
     if (static_cast<int>(fields.size()) != num_columns_) {
       return Fail(line, "",
                   "expected " + std::to_string(num_columns_) +
@@ -220,19 +543,32 @@ class PoseCsvReader {
                   error);
     }
     row->line = line;
-    row->sample_id = fields[id_column_];
-    if (row->sample_id.empty()) {
-      return Fail(line, "sample_id", "empty sample id", error);
+    if (id_column_ >= 0) {
+      row->sample_id = fields[id_column_];
+      if (row->sample_id.empty()) {
+        return Fail(line, header_[id_column_], "empty sample id", error);
+      }
+    } else {
+      row->sample_id.clear();
+      for (size_t k = 0; k < id_part_columns_.size(); ++k) {
+        const int c = id_part_columns_[k];
+        if (fields[c].empty()) {
+          return Fail(line, header_[c], "empty value (part of the sample id)",
+                      error);
+        }
+        if (k > 0) row->sample_id += "_";
+        row->sample_id += fields[c];
+      }
     }
     const std::string& class_name = fields[class_column_];
     row->class_id = data::Pascal3dClassId(class_name);
     if (row->class_id < 0) {
-      return Fail(line, "class",
+      return Fail(line, header_[class_column_],
                   "unknown class '" + class_name + "' (expected one of " +
                       ClassList() + ")",
                   error);
     }
-    std::vector<double> values(value_columns_.size());
+    std::array<double, 9> values{};
     for (size_t i = 0; i < value_columns_.size(); ++i) {
       if (!ParseNumber(fields[value_columns_[i].second],
                        value_columns_[i].first, line, &values[i], error)) {
@@ -240,9 +576,13 @@ class PoseCsvReader {
       }
     }
     if (form_ == PoseCsvForm::kViewpointDegrees) {
-      row->rotation = so3::ViewpointToRotation(so3::DegToRad(values[0]),
-                                               so3::DegToRad(values[1]),
-                                               so3::DegToRad(values[2]));
+      for (int i = 0; i < 3; ++i) {
+        max_abs_angle_ = std::max(max_abs_angle_, std::abs(values[i]));
+      }
+      if (units_ != AngleUnits::kRadians) {
+        for (int i = 0; i < 3; ++i) values[i] = so3::DegToRad(values[i]);
+      }
+      row->rotation = so3::ViewpointToRotation(values[0], values[1], values[2]);
       return true;
     }
     so3::Mat3<double> m;
@@ -263,20 +603,31 @@ class PoseCsvReader {
   }
 
   std::string path_;
+  PoseCsvOptions options_;
+  std::vector<std::string> id_names_;  // options_.id_columns, lower case
   PoseCsvForm form_ = PoseCsvForm::kViewpointDegrees;
+  std::vector<std::string> header_;  // as written, trimmed
+  int header_line_ = 0;
   int num_columns_ = 0;
-  int id_column_ = 0;
+  int id_column_ = -1;                // the sample id column, or
+  std::vector<int> id_part_columns_;  // the --id_columns
   int class_column_ = 0;
-  std::vector<std::pair<std::string, int>> value_columns_;
+  std::vector<std::pair<std::string, int>> value_columns_;  // name, column
+  std::vector<std::string> angle_names_;
+  std::vector<std::string> ignored_;
+  AngleUnits units_ = AngleUnits::kDegrees;
+  bool units_assumed_ = false;
+  double max_abs_angle_ = 0;  // over the file, in the file's unit
 };
 
 template <typename Pose>
-bool ReadPoses(const std::string& path, std::vector<Pose>* poses,
-               std::string* error, PoseCsvForm* form) {
+bool ReadPoses(const std::string& path, const PoseCsvOptions& options,
+               std::vector<Pose>* poses, std::string* error,
+               PoseCsvInfo* info) {
   poses->clear();
   std::vector<PoseRow> rows;
-  PoseCsvReader reader(path);
-  if (!reader.Read(&rows, error, form)) return false;
+  PoseCsvReader reader(path, options);
+  if (!reader.Read(&rows, error, info)) return false;
   poses->reserve(rows.size());
   for (PoseRow& row : rows) {
     Pose pose;
@@ -290,18 +641,51 @@ bool ReadPoses(const std::string& path, std::vector<Pose>* poses,
   return true;
 }
 
+template <typename Pose>
+bool ReadPosesWithForm(const std::string& path, std::vector<Pose>* poses,
+                       std::string* error, PoseCsvForm* form) {
+  PoseCsvInfo info;
+  if (!ReadPoses(path, PoseCsvOptions(), poses, error, &info)) return false;
+  if (form != nullptr) *form = info.form;
+  return true;
+}
+
 }  // namespace
+
+const char* AngleUnitsName(AngleUnits units) {
+  switch (units) {
+    case AngleUnits::kDegrees:
+      return "degrees";
+    case AngleUnits::kRadians:
+      return "radians";
+    case AngleUnits::kUnspecified:
+      break;
+  }
+  return "";
+}
+
+bool ReadPredictionsCsv(const std::string& path, const PoseCsvOptions& options,
+                        std::vector<PosePrediction>* predictions,
+                        std::string* error, PoseCsvInfo* info) {
+  return ReadPoses(path, options, predictions, error, info);
+}
+
+bool ReadGroundTruthCsv(const std::string& path, const PoseCsvOptions& options,
+                        std::vector<PoseGroundTruth>* ground_truth,
+                        std::string* error, PoseCsvInfo* info) {
+  return ReadPoses(path, options, ground_truth, error, info);
+}
 
 bool ReadPredictionsCsv(const std::string& path,
                         std::vector<PosePrediction>* predictions,
                         std::string* error, PoseCsvForm* form) {
-  return ReadPoses(path, predictions, error, form);
+  return ReadPosesWithForm(path, predictions, error, form);
 }
 
 bool ReadGroundTruthCsv(const std::string& path,
                         std::vector<PoseGroundTruth>* ground_truth,
                         std::string* error, PoseCsvForm* form) {
-  return ReadPoses(path, ground_truth, error, form);
+  return ReadPosesWithForm(path, ground_truth, error, form);
 }
 
 }  // namespace posereg::eval
