@@ -267,8 +267,8 @@ class PoseCsvReader {
                   "azimuth,elevation,theta' or 'sample_id,class,r11,...,r33'",
                   error);
     }
-    if (form_ == PoseCsvForm::kViewpointDegrees && units_assumed_ &&
-        !rows->empty() && max_abs_angle_ <= 2 * so3::kPi) {
+    if (form_ == PoseCsvForm::kViewpoint && units_assumed_ && !rows->empty() &&
+        max_abs_angle_ <= 2 * so3::kPi) {
       return Fail(header_line_, Join(angle_names_, ","),
                   "every angle of the file's " + std::to_string(rows->size()) +
                       " rows lies in [-2 pi, 2 pi], as radians would, and no "
@@ -279,9 +279,8 @@ class PoseCsvReader {
     }
     if (info != nullptr) {
       info->form = form_;
-      info->units = form_ == PoseCsvForm::kViewpointDegrees
-                        ? units_
-                        : AngleUnits::kUnspecified;
+      info->units =
+          form_ == PoseCsvForm::kViewpoint ? units_ : AngleUnits::kUnspecified;
       info->ignored_columns = ignored_;
       info->notes.clear();
       if (!ignored_.empty()) {
@@ -374,8 +373,7 @@ class PoseCsvReader {
                       hint,
                   error);
     }
-    form_ = any_angle ? PoseCsvForm::kViewpointDegrees
-                      : PoseCsvForm::kRotationMatrix;
+    form_ = any_angle ? PoseCsvForm::kViewpoint : PoseCsvForm::kRotationMatrix;
     std::vector<const char*> required = {"class"};
     if (any_angle) {
       required.insert(required.end(), kAngleColumns.begin(),
@@ -575,7 +573,7 @@ class PoseCsvReader {
         return false;
       }
     }
-    if (form_ == PoseCsvForm::kViewpointDegrees) {
+    if (form_ == PoseCsvForm::kViewpoint) {
       for (int i = 0; i < 3; ++i) {
         max_abs_angle_ = std::max(max_abs_angle_, std::abs(values[i]));
       }
@@ -605,7 +603,7 @@ class PoseCsvReader {
   std::string path_;
   PoseCsvOptions options_;
   std::vector<std::string> id_names_;  // options_.id_columns, lower case
-  PoseCsvForm form_ = PoseCsvForm::kViewpointDegrees;
+  PoseCsvForm form_ = PoseCsvForm::kViewpoint;
   std::vector<std::string> header_;  // as written, trimmed
   int header_line_ = 0;
   int num_columns_ = 0;
@@ -641,15 +639,6 @@ bool ReadPoses(const std::string& path, const PoseCsvOptions& options,
   return true;
 }
 
-template <typename Pose>
-bool ReadPosesWithForm(const std::string& path, std::vector<Pose>* poses,
-                       std::string* error, PoseCsvForm* form) {
-  PoseCsvInfo info;
-  if (!ReadPoses(path, PoseCsvOptions(), poses, error, &info)) return false;
-  if (form != nullptr) *form = info.form;
-  return true;
-}
-
 }  // namespace
 
 const char* AngleUnitsName(AngleUnits units) {
@@ -674,18 +663,6 @@ bool ReadGroundTruthCsv(const std::string& path, const PoseCsvOptions& options,
                         std::vector<PoseGroundTruth>* ground_truth,
                         std::string* error, PoseCsvInfo* info) {
   return ReadPoses(path, options, ground_truth, error, info);
-}
-
-bool ReadPredictionsCsv(const std::string& path,
-                        std::vector<PosePrediction>* predictions,
-                        std::string* error, PoseCsvForm* form) {
-  return ReadPosesWithForm(path, predictions, error, form);
-}
-
-bool ReadGroundTruthCsv(const std::string& path,
-                        std::vector<PoseGroundTruth>* ground_truth,
-                        std::string* error, PoseCsvForm* form) {
-  return ReadPosesWithForm(path, ground_truth, error, form);
 }
 
 }  // namespace posereg::eval

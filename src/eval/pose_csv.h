@@ -76,8 +76,8 @@ namespace posereg::eval {
 // R^T R - I, 2.599e-4 for det R - 1).
 constexpr double kRotationTolerance = 3e-4;
 
-// kViewpointDegrees: the angle columns (in degrees or radians, see Units).
-enum class PoseCsvForm { kViewpointDegrees, kRotationMatrix };
+// kViewpoint: the angle columns (in degrees or radians, see Units).
+enum class PoseCsvForm { kViewpoint, kRotationMatrix };
 
 enum class AngleUnits { kUnspecified, kDegrees, kRadians };
 
@@ -93,7 +93,7 @@ struct PoseCsvOptions {
 };
 
 struct PoseCsvInfo {
-  PoseCsvForm form = PoseCsvForm::kViewpointDegrees;
+  PoseCsvForm form = PoseCsvForm::kViewpoint;
   // The unit the angles were read in (viewpoint form; kUnspecified for
   // matrices).
   AngleUnits units = AngleUnits::kUnspecified;
@@ -117,14 +117,6 @@ bool ReadPredictionsCsv(const std::string& path, const PoseCsvOptions& options,
 bool ReadGroundTruthCsv(const std::string& path, const PoseCsvOptions& options,
                         std::vector<PoseGroundTruth>* ground_truth,
                         std::string* error, PoseCsvInfo* info = nullptr);
-
-// The same with default options (sample id column, unit unspecified).
-bool ReadPredictionsCsv(const std::string& path,
-                        std::vector<PosePrediction>* predictions,
-                        std::string* error, PoseCsvForm* form = nullptr);
-bool ReadGroundTruthCsv(const std::string& path,
-                        std::vector<PoseGroundTruth>* ground_truth,
-                        std::string* error, PoseCsvForm* form = nullptr);
 
 }  // namespace posereg::eval
 

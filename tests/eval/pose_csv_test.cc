@@ -122,9 +122,10 @@ TEST_F(PoseCsvTest, ReadsViewpointForm) {
             "x2 , tvmonitor , 359.5 , -89 , 180\n");
   std::vector<PosePrediction> predictions;
   std::string error;
-  PoseCsvForm form;
-  ASSERT_TRUE(ReadPredictionsCsv(path, &predictions, &error, &form)) << error;
-  EXPECT_EQ(form, PoseCsvForm::kViewpointDegrees);
+  PoseCsvInfo info;
+  ASSERT_TRUE(ReadPredictionsCsv(path, {}, &predictions, &error, &info))
+      << error;
+  EXPECT_EQ(info.form, PoseCsvForm::kViewpoint);
   ASSERT_EQ(predictions.size(), 2u);
   EXPECT_EQ(predictions[0].sample_id, "x1");
   EXPECT_EQ(predictions[0].class_id, 5);
@@ -145,9 +146,9 @@ TEST_F(PoseCsvTest, ReadsMatrixFormInAnyColumnOrder) {
             "boat,1,0,0,0,0,1,0,-1,0,id7\n");
   std::vector<PoseGroundTruth> gt;
   std::string error;
-  PoseCsvForm form;
-  ASSERT_TRUE(ReadGroundTruthCsv(path, &gt, &error, &form)) << error;
-  EXPECT_EQ(form, PoseCsvForm::kRotationMatrix);
+  PoseCsvInfo info;
+  ASSERT_TRUE(ReadGroundTruthCsv(path, {}, &gt, &error, &info)) << error;
+  EXPECT_EQ(info.form, PoseCsvForm::kRotationMatrix);
   ASSERT_EQ(gt.size(), 1u);
   EXPECT_EQ(gt[0].sample_id, "id7");
   EXPECT_EQ(gt[0].class_id, 2);
@@ -164,7 +165,7 @@ TEST_F(PoseCsvTest, SixDecimalMatricesAreAcceptedAndProjected) {
             "a,bus,0.866025,-0.500000,0,0.500000,0.866025,0,0,0,1\n");
   std::vector<PosePrediction> p;
   std::string error;
-  ASSERT_TRUE(ReadPredictionsCsv(path, &p, &error)) << error;
+  ASSERT_TRUE(ReadPredictionsCsv(path, {}, &p, &error)) << error;
   EXPECT_TRUE(so3::IsRotation(p[0].rotation, 1e-12));
 }
 
@@ -228,7 +229,8 @@ TEST_F(PoseCsvTest, RejectsNonRotationMatrices) {
 TEST_F(PoseCsvTest, MissingFile) {
   std::vector<PosePrediction> p;
   std::string error;
-  EXPECT_FALSE(ReadPredictionsCsv((dir_ / "nope.csv").string(), &p, &error));
+  EXPECT_FALSE(
+      ReadPredictionsCsv((dir_ / "nope.csv").string(), {}, &p, &error));
   EXPECT_THAT(error, HasSubstr("nope.csv: cannot open the file"));
 }
 
@@ -301,7 +303,7 @@ TEST_F(PoseCsvTest, ExtraColumnsAreIgnoredAndListed) {
   EXPECT_EQ(p[0].sample_id, "a1");
   EXPECT_EQ(p[1].class_id, 4);
   EXPECT_LT(MaxDifference(p[1].rotation, FromDegrees(40, 20, 0)), 1e-15);
-  EXPECT_EQ(info.form, PoseCsvForm::kViewpointDegrees);
+  EXPECT_EQ(info.form, PoseCsvForm::kViewpoint);
   EXPECT_THAT(info.ignored_columns,
               ElementsAre("(unnamed column 1)", "score", "Unnamed: 0"));
   EXPECT_THAT(info.notes,
@@ -439,7 +441,7 @@ TEST_F(PoseCsvTest, SharedPoseListReadsInItsOwnLayout) {
   ASSERT_TRUE(ReadGroundTruthCsv(path, options, &poses, &error, &info))
       << error;
   ASSERT_EQ(poses.size(), 2108u);
-  EXPECT_EQ(info.form, PoseCsvForm::kViewpointDegrees);
+  EXPECT_EQ(info.form, PoseCsvForm::kViewpoint);
   EXPECT_EQ(info.units, AngleUnits::kDegrees);
   EXPECT_TRUE(info.ignored_columns.empty());
   // Its first row: aeroplane,2008_000021,1,15,359,3.
@@ -448,7 +450,7 @@ TEST_F(PoseCsvTest, SharedPoseListReadsInItsOwnLayout) {
   EXPECT_LT(MaxDifference(poses[0].rotation, FromDegrees(15, 359, 3)), 1e-15);
   // Without --id_columns the error points there.
   std::vector<PosePrediction> predictions;
-  EXPECT_FALSE(ReadPredictionsCsv(path, &predictions, &error));
+  EXPECT_FALSE(ReadPredictionsCsv(path, {}, &predictions, &error));
   EXPECT_THAT(error, HasSubstr("--id_columns=voc_image_id,object_index"));
 }
 

@@ -69,10 +69,11 @@ TEST(RealTestSetTest, AzimuthShiftOfThirtyDegrees) {
   std::vector<PoseGroundTruth> gt;
   std::vector<PosePrediction> shifted, beyond;
   std::string error;
-  ASSERT_TRUE(ReadGroundTruthCsv(write("gt.csv", 0), &gt, &error)) << error;
-  ASSERT_TRUE(ReadPredictionsCsv(write("p30.csv", 30), &shifted, &error))
+  ASSERT_TRUE(ReadGroundTruthCsv(write("gt.csv", 0), {}, &gt, &error)) << error;
+  ASSERT_TRUE(ReadPredictionsCsv(write("p30.csv", 30), {}, &shifted, &error))
       << error;
-  ASSERT_TRUE(ReadPredictionsCsv(write("p30001.csv", 30.001), &beyond, &error))
+  ASSERT_TRUE(
+      ReadPredictionsCsv(write("p30001.csv", 30.001), {}, &beyond, &error))
       << error;
 
   ASSERT_FALSE(CheckPredictionsMatch(shifted, gt).has_value());

@@ -50,13 +50,14 @@ TEST_P(ScipyFixturesTest, AgreesWithScipyToMicroDegrees) {
   std::vector<PoseGroundTruth> gt;
   std::vector<PosePrediction> pred;
   std::string error;
-  ASSERT_TRUE(ReadGroundTruthCsv(kFixtureDir + "gt.csv", &gt, &error)) << error;
-  PoseCsvForm form;
-  ASSERT_TRUE(ReadPredictionsCsv(kFixtureDir + "pred_" + run + ".csv", &pred,
-                                 &error, &form))
+  ASSERT_TRUE(ReadGroundTruthCsv(kFixtureDir + "gt.csv", {}, &gt, &error))
       << error;
-  EXPECT_EQ(form, run == "angles" ? PoseCsvForm::kViewpointDegrees
-                                  : PoseCsvForm::kRotationMatrix);
+  PoseCsvInfo info;
+  ASSERT_TRUE(ReadPredictionsCsv(kFixtureDir + "pred_" + run + ".csv", {},
+                                 &pred, &error, &info))
+      << error;
+  EXPECT_EQ(info.form, run == "angles" ? PoseCsvForm::kViewpoint
+                                       : PoseCsvForm::kRotationMatrix);
   ASSERT_FALSE(CheckPredictionsMatch(pred, gt).has_value());
   const EvalReport report = EvaluatePredictions(pred, gt);
 
