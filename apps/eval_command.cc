@@ -7,6 +7,7 @@
 // (EvaluateRuns and WriteAndPrint below).
 //   --predictions=P1.csv[,P2.csv...] --ground_truth=GT.csv   (RunEval)
 //   --heads=H1.h5[,H2.h5...] --cache=TEST.h5 [--tta=flip]    (RunEvalHeads)
+//   --detections=D1.csv[,D2.csv...] --dataset=DIR --split=S (RunEvalDetections)
 // The head mode makes one Run per head file: each cached sample predicted
 // by its class's head, the ground truth from the cache's rotations and
 // sample ids (src/train/cache_predictions.h); with --tta=flip each sample's
@@ -16,6 +17,13 @@
 // and refuses --predictions, --ground_truth, --units and --id_columns.
 // Both modes also write per_sample.csv (eval::PerSampleCsv) beside the
 // tables.
+// The detection mode is the joint detection and pose evaluation instead
+// (src/eval/detection_metrics.h): each posed-detections CSV of `posereg
+// predict --detections` is a run, the ground truth every object of the
+// split (src/eval/detection_ground_truth.h); it reports AP, AVP_N,
+// ARP_pi/6 and the detected-box MedErr and writes results.md, results.csv
+// and results.json (eval::WriteDetectionEvalResults). It refuses the other
+// modes' flags.
 #include <iostream>
 #include <optional>
 #include <set>
@@ -24,7 +32,11 @@
 
 #include "apps/command.h"
 #include "apps/shared_flags.h"
+#include "src/data/dataset.h"
 #include "src/data/pascal3d_types.h"
+#include "src/eval/detection_ground_truth.h"
+#include "src/eval/detection_metrics.h"
+#include "src/eval/detections_csv.h"
 #include "src/eval/metrics.h"
 #include "src/eval/pose_csv.h"
 #include "src/eval/results_writer.h"
@@ -50,6 +62,9 @@ struct EvalCommandOptions {
   // --units=degrees|radians for the CSVs' azimuth/elevation/theta columns.
   eval::AngleUnits units = eval::AngleUnits::kUnspecified;
   std::string id_columns;  // --id_columns=a,b
+  std::string detections;  // --detections=D1.csv[,D2.csv]
+  std::string dataset;
+  std::string split;
 
   void AddFlags(FlagTable* flags);
   // Empty when the options can run, else one line naming the flag: the
@@ -96,6 +111,16 @@ void EvalCommandOptions::AddFlags(FlagTable* flags) {
              "then ignored), e.g. voc_image_id,object_index for the PASCAL3D+ "
              "pose list: '2008_000021' and '1' give '2008_000021_1', the "
              "project's id of that VOC object");
+  flags->Add("detections", &detections,
+             "Comma-separated posed-detection CSVs of posereg predict "
+             "--detections, one per run (image,class,score,x1,y1,x2,y2,"
+             "azimuth,elevation,theta in degrees): detection mode, with "
+             "--dataset and --split (AP, AVP_4/8/16/24, ARP_pi/6, "
+             "detected-box MedErr)");
+  AddSharedFlag(flags, "dataset", &dataset);
+  flags->Add("split", &split,
+             "--detections: split expression of the ground truth, e.g. "
+             "pascal_val");
   AddTtaFlag(flags, &flip_tta,
              "Test-time augmentation with --heads: none, or flip (fuse each "
              "sample's prediction with its mirror image's, mapped back "
@@ -238,7 +263,61 @@ int WriteAndPrint(const std::vector<eval::NamedReport>& reports,
   return 0;
 }
 
+// The detection mode's checks: its own flags, and none of the other modes'.
+std::string CheckDetectionMode(const EvalCommandOptions& o) {
+  if (!o.heads.empty() || !o.predictions.empty() || !o.ground_truth.empty() ||
+      !o.cache.empty()) {
+    return "--detections is a mode of its own: give either --detections "
+           "with --dataset and --split, --heads with --cache, or "
+           "--predictions with --ground_truth";
+  }
+  if (o.units != eval::AngleUnits::kUnspecified || !o.id_columns.empty() ||
+      o.flip_tta) {
+    return "--units, --id_columns and --tta do not apply to --detections "
+           "(its angles are degrees; predict applies --tta)";
+  }
+  if (o.dataset.empty()) {
+    return "--detections needs --dataset (the ground truth's PASCAL3D+ "
+           "directory)";
+  }
+  if (o.split.empty()) {
+    return "--detections needs --split (e.g. pascal_val)";
+  }
+  if (o.out.empty()) return "--out is required (output directory)";
+  const std::vector<std::string> paths = SplitList(o.detections);
+  for (const std::string& path : paths) {
+    if (path.empty()) {
+      return "--detections='" + o.detections + "': empty file name in the list";
+    }
+  }
+  const std::vector<std::string> names = SplitList(o.names);
+  if (!o.names.empty() && names.size() != paths.size()) {
+    return "--names has " + std::to_string(names.size()) + " names for " +
+           std::to_string(paths.size()) + " detection files";
+  }
+  std::set<std::string> seen;
+  for (const std::string& path : paths) {
+    const std::string name = FileStem(path);
+    if (o.names.empty() && !seen.insert(name).second) {
+      return "run name '" + name +
+             "' appears twice (give distinct names with --names=a,b,...)";
+    }
+  }
+  for (const std::string& name : names) {
+    if (name.empty()) return "--names='" + o.names + "': empty run name";
+    if (!seen.insert(name).second) {
+      return "run name '" + name +
+             "' appears twice (give distinct names with --names=a,b,...)";
+    }
+  }
+  return "";
+}
+
 std::string EvalCommandOptions::Check() const {
+  if (!detections.empty()) return CheckDetectionMode(*this);
+  if (!dataset.empty() || !split.empty()) {
+    return "--dataset and --split belong to --detections";
+  }
   if (heads.empty()) return EvalOptions::FromFlags(*this).Check().value_or("");
   const std::vector<std::string> head_paths = SplitList(heads);
   const size_t num_names =
@@ -324,10 +403,77 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
   }
 }
 
+// `posereg eval --detections=D1.csv[,D2.csv] --dataset=DIR --split=S`:
+// every detections file is a run against the split's objects.
+int RunEvalDetections(const EvalCommandOptions& cmd) {
+  const std::vector<std::string> paths = SplitList(cmd.detections);
+  std::vector<std::string> names = SplitList(cmd.names);
+  if (cmd.names.empty()) {
+    for (const std::string& path : paths) names.push_back(FileStem(path));
+  }
+  std::string error;
+  data::Dataset dataset;
+  if (!data::LoadDataset(cmd.dataset, data::DatasetOptions(), &dataset,
+                         &error)) {
+    return Fail("eval: --dataset: " + error);
+  }
+  eval::DetectionSplit split;
+  if (!eval::LoadDetectionSplit(dataset, cmd.split, &split, &error)) {
+    return Fail("eval: --split: " + error);
+  }
+  // Every file is read and checked before anything is printed: bad input
+  // gets one line.
+  std::vector<eval::NamedDetectionReport> reports;
+  std::vector<std::string> notes;
+  for (size_t i = 0; i < paths.size(); ++i) {
+    std::vector<eval::DetectionRow> rows;
+    eval::DetectionCsvInfo info;
+    if (!eval::ReadDetectionsCsv(paths[i], eval::DetectionCsvKind::kPosed,
+                                 &rows, &error, &info)) {
+      return Fail("eval: " + error);
+    }
+    std::vector<eval::Detection> detections;
+    for (const eval::DetectionRow& row : rows) {
+      if (!split.images.count(row.detection.image_id)) {
+        return Fail("eval: " + row.source.file + ":" +
+                    std::to_string(row.source.line) + ": field 'image': '" +
+                    row.image + "' (image id '" + row.detection.image_id +
+                    "') is not an image of split " + cmd.split + " of " +
+                    cmd.dataset);
+      }
+      detections.push_back(row.detection);
+    }
+    if (!info.ignored_columns.empty()) {
+      std::string list;
+      for (const std::string& c : info.ignored_columns) {
+        list += (list.empty() ? "" : ", ") + (c.empty() ? "(unnamed)" : c);
+      }
+      notes.push_back(paths[i] + ": ignoring columns " + list);
+    }
+    reports.push_back(
+        {names[i], eval::EvaluateDetectionRun(detections, split.ground_truth)});
+  }
+  for (const std::string& note : notes) std::cout << note << "\n";
+  std::cout << "ground truth: " << split.ground_truth.size() << " objects in "
+            << split.images.size() << " images of split " << cmd.split << " ("
+            << split.num_difficult << " difficult, left out of the metrics; "
+            << split.num_without_viewpoint
+            << " without a viewpoint: detectable, never a correct view)\n\n";
+  if (!eval::WriteDetectionEvalResults(cmd.out, reports, &error)) {
+    return Fail("eval: " + error);
+  }
+  std::cout << eval::ResultsMarkdown(reports);
+  std::cout << "\nWrote " << cmd.out << "/{" << eval::kResultsMarkdownFile
+            << "," << eval::kResultsCsvFile << "," << eval::kResultsJsonFile
+            << "}" << std::endl;
+  return 0;
+}
+
 int RunEval(int argc, char** argv) {
   EvalCommandOptions cmd;
   if (const int status = ParseAndCheckCommandOptions("eval", argc, argv, &cmd))
     return status;
+  if (!cmd.detections.empty()) return RunEvalDetections(cmd);
   if (!cmd.heads.empty()) return RunEvalHeads(cmd);
   const EvalOptions options = EvalOptions::FromFlags(cmd);
 
@@ -368,7 +514,9 @@ POSEREG_COMMAND(
     "posereg eval --predictions=PRED.csv[,PRED2.csv...] --ground_truth=GT.csv "
     "[--units=degrees|radians] [--id_columns=a,b] [--names=a,b] --out=DIR\n"
     "posereg eval --heads=HEADS.h5[,HEADS2.h5...] --cache=TEST.h5 "
-    "[--tta=flip] [--names=a,b] --out=DIR\n\n"
+    "[--tta=flip] [--names=a,b] --out=DIR\n"
+    "posereg eval --detections=PRED.csv[,PRED2.csv...] --dataset=DIR "
+    "--split=pascal_val [--names=a,b] --out=DIR\n\n"
     "CSV (RFC 4180, quoted fields allowed) columns: sample_id (or id),\n"
     "class (or class_name, category), then azimuth,elevation,theta (unit:\n"
     "--units; azimuth_deg,... or azimuth_rad,... state it) or r11,...,r33\n"
@@ -382,7 +530,14 @@ POSEREG_COMMAND(
     "deg; 'mean' = mean over the categories present (the paper's number when\n"
     "all 12 are). Writes DIR/results.md, results.csv, results.json,\n"
     "medErr.png, per_sample.csv (every sample's error and angles) and\n"
-    "prints the Markdown tables.",
+    "prints the Markdown tables.\n"
+    "--detections: joint detection and pose (docs/eval.md): per image,\n"
+    "detections in file order match their best-IoU ground truth (IoU >=\n"
+    "0.5, +1 widths, not yet matched; difficult objects removed); AP, AVP_N\n"
+    "(azimuth in the right one of N bins) and ARP_pi/6 (geodesic error < 30\n"
+    "deg) by VOC all-point interpolation; MedErr of each non-difficult box's\n"
+    "largest-IoU detection (boxes no detection overlaps counted apart).\n"
+    "Writes DIR/results.md, results.csv, results.json.",
     RunEval);
 
 }  // namespace

@@ -3,10 +3,19 @@
 // matrix and azimuth, elevation, theta, and optionally draws the pose. The
 // logic lives in src/train/predictor.h and src/render/pose_overlay.h
 // (docs/predict.md).
+//
+// With --detections=DETS.csv every box of a detector's file goes through
+// the same train::Predictor::Predict (one object at a time: its buffers
+// hold the direct and the mirrored crop, so a batch is those two), and the
+// poses are written as one posed-detections CSV (src/eval/detections_csv.h)
+// for `posereg eval --detections`.
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <nlohmann/json.hpp>
+#include <numeric>
 #include <opencv2/imgcodecs.hpp>
 #include <optional>
 #include <string>
@@ -16,12 +25,14 @@
 #include "apps/shared_flags.h"
 #include "src/data/pascal3d_reader.h"
 #include "src/data/pascal3d_types.h"
+#include "src/eval/detections_csv.h"
 #include "src/features/cache_builder.h"
 #include "src/features/feature_cache.h"
 #include "src/render/pose_overlay.h"
 #include "src/train/predictor.h"
 #include "src/util/atomic_file.h"
 #include "src/util/hdf5_file.h"
+#include "src/util/progress.h"
 
 namespace posereg::apps {
 namespace {
@@ -43,6 +54,11 @@ struct PredictCommandOptions {
   std::optional<double> context_padding;
   std::optional<augment::ResizeMode> resize;
   std::optional<augment::BorderMode> border;
+  // --detections mode: a detector's boxes file in, a posed-detections file
+  // out.
+  std::string detections;
+  std::string image_dir;
+  std::string out;
 
   void AddFlags(FlagTable* flags);
   // Empty when the flags are well formed, else one line naming the flag;
@@ -85,6 +101,16 @@ void PredictCommandOptions::AddFlags(FlagTable* flags) {
               augment::BorderModeName, "replicate, constant", "replicate",
               "Crop: replicate | constant (default: --cache's, else "
               "replicate)");
+  flags->Add("detections", &detections,
+             "A detector's boxes, CSV with header image,class,score,x1,y1,x2,"
+             "y2 (PASCAL one-based inclusive pixels): predict every box and "
+             "write the poses to --out (instead of --image, --box, --class)");
+  flags->Add("image_dir", &image_dir,
+             "--detections: directory the image column is relative to "
+             "(default: the current directory)");
+  flags->Add("out", &out,
+             "--detections: the posed-detections CSV to write (image,class,"
+             "score,x1,y1,x2,y2,azimuth,elevation,theta,r11..r33)");
 }
 
 // --box as the crop's box; Check() has made sure it has four numbers.
@@ -181,6 +207,23 @@ bool CheckCacheAgainst(const PredictCommandOptions& cmd,
 std::string PredictCommandOptions::Check() const {
   if (model.empty()) return "--model is required";
   if (heads.empty()) return "--heads is required";
+  if (!detections.empty()) {
+    if (!image.empty() || !box.empty() || !class_name.empty()) {
+      return "--detections gives the images, boxes and classes: it does not "
+             "take --image, --box or --class";
+    }
+    if (!draw.empty() || json || !cad.empty()) {
+      return "--draw, --cad and --json are for one object, not for "
+             "--detections";
+    }
+    if (out.empty()) {
+      return "--detections needs --out (the posed-detections CSV to write)";
+    }
+    return "";
+  }
+  if (!out.empty() || !image_dir.empty()) {
+    return "--out and --image_dir belong to --detections";
+  }
   if (image.empty()) return "--image is required";
   if (box.empty()) return "--box=x1,y1,x2,y2 is required";
   if (class_name.empty()) return "--class is required";
@@ -193,11 +236,137 @@ std::string PredictCommandOptions::Check() const {
   return "";
 }
 
+// "<file>:<line>: field '<name>': <problem>" for a row of --detections.
+std::string RowError(const eval::DetectionRow& row, const std::string& field,
+                     const std::string& problem) {
+  return "predict: " + row.source.file + ":" + std::to_string(row.source.line) +
+         ": field '" + field + "': " + problem;
+}
+
+// `posereg predict --detections=DETS.csv --out=PRED.csv`: every box through
+// Predictor::Predict, the single-object path. All that can be checked
+// without the network (the file, the images' existence) is checked before
+// it is loaded, the heads of every class before the first prediction; an
+// image is read once for all its boxes. PRED.csv is written atomically at
+// the end, so an error or an interruption leaves no output.
+int RunPredictDetections(const PredictCommandOptions& cmd) {
+  std::string error;
+  std::vector<eval::DetectionRow> rows;
+  if (!eval::ReadDetectionsCsv(cmd.detections, eval::DetectionCsvKind::kBoxes,
+                               &rows, &error)) {
+    return Fail("predict: " + error);
+  }
+  auto path_of = [&](const std::string& image) {
+    return cmd.image_dir.empty() || image.front() == '/'
+               ? image
+               : cmd.image_dir + "/" + image;
+  };
+  for (const eval::DetectionRow& row : rows) {
+    if (!util::FileExists(path_of(row.image))) {
+      return Fail(RowError(row, "image",
+                           path_of(row.image) + ": image file not found"));
+    }
+  }
+
+  train::PredictorOptions options;
+  options.model = cmd.model;
+  options.heads = cmd.heads;
+  options.threads = Common().threads;
+  if (!ResolveCropOptions(cmd, &options.crop, &error))
+    return Fail("predict: " + error);
+  std::unique_ptr<train::Predictor> predictor =
+      train::Predictor::Create(options, &error);
+  if (!predictor) return Fail("predict: " + error);
+  if (!CheckCacheAgainst(cmd, *predictor, &error))
+    return Fail("predict: " + error);
+  for (const eval::DetectionRow& row : rows) {
+    const char* cls = data::Pascal3dClasses()[row.detection.class_id];
+    if (predictor->HeadIndex(cls, &error) < 0) {
+      return Fail(RowError(row, "class", cmd.heads + ": " + error));
+    }
+  }
+
+  // Rows grouped by image (stable: file order within an image).
+  std::vector<size_t> order(rows.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::stable_sort(order.begin(), order.end(), [&](size_t a, size_t b) {
+    return rows[a].image < rows[b].image;
+  });
+  std::vector<so3::Mat3<double>> rotations(rows.size());
+  util::Progress::SetEnabled(!Common().quiet);
+  util::Progress progress("predict", static_cast<int64_t>(rows.size()));
+  int num_images = 0, partly_outside = 0;
+  cv::Mat image;
+  for (size_t k = 0; k < order.size(); ++k) {
+    eval::DetectionRow& row = rows[order[k]];
+    if (k == 0 || row.image != rows[order[k - 1]].image) {
+      ++num_images;
+      try {
+        image = cv::imread(path_of(row.image), cv::IMREAD_COLOR);
+      } catch (const cv::Exception&) {
+        image = cv::Mat();
+      }
+      if (image.empty()) {
+        return Fail(
+            RowError(row, "image",
+                     path_of(row.image) + ": not an image OpenCV can read"));
+      }
+    }
+    const eval::Box& b = row.detection.box;
+    const augment::Box box = {b.x1, b.y1, b.x2, b.y2};
+    const std::string overlap =
+        augment::CheckBoxOverlapsImage(box, image.cols, image.rows);
+    if (!overlap.empty()) {
+      return Fail(RowError(row, "x1",
+                           overlap + " (" + path_of(row.image) + " is " +
+                               std::to_string(image.cols) + "x" +
+                               std::to_string(image.rows) + ")"));
+    }
+    // A box partly outside is cropped with the border mode, as in the
+    // cache (and single-object predict).
+    if (b.x1 < 1 || b.y1 < 1 || b.x2 > image.cols || b.y2 > image.rows) {
+      ++partly_outside;
+    }
+    train::Prediction p;
+    const char* cls = data::Pascal3dClasses()[row.detection.class_id];
+    if (!predictor->Predict(image, box, cls, cmd.flip_tta, &p, &error)) {
+      return Fail(RowError(row, "image", error));
+    }
+    row.detection.azimuth_deg = p.azimuth_deg;
+    row.detection.elevation_deg = p.elevation_deg;
+    row.detection.theta_deg = p.theta_deg;
+    rotations[order[k]] = p.rotation;
+    progress.Add();
+  }
+  progress.Finish();
+  if (!util::WriteFileAtomically(
+          cmd.out, eval::PosedDetectionsCsv(rows, rotations), &error)) {
+    return Fail("predict: " + error);
+  }
+  const augment::CropOptions& crop = predictor->crop_options();
+  std::printf(
+      "predict: %zu detections in %d images, tta: %s; crop: "
+      "context_padding=%g resize=%s border=%s size=%d, features: %s\n",
+      rows.size(), num_images, cmd.flip_tta ? "flip" : "none",
+      crop.context_padding, augment::ResizeModeName(crop.resize),
+      augment::BorderModeName(crop.border), crop.output_size,
+      predictor->heads().feature_layer.c_str());
+  if (partly_outside > 0) {
+    std::printf(
+        "predict: %d boxes reach outside their image: cropped with the "
+        "border mode (%s), as posereg cache crops\n",
+        partly_outside, augment::BorderModeName(crop.border));
+  }
+  std::printf("wrote %s\n", cmd.out.c_str());
+  return 0;
+}
+
 int RunPredict(int argc, char** argv) {
   PredictCommandOptions cmd;
   if (const int status =
           ParseAndCheckCommandOptions("predict", argc, argv, &cmd))
     return status;
+  if (!cmd.detections.empty()) return RunPredictDetections(cmd);
   const bool flip_tta = cmd.flip_tta;
   std::string error;
   const augment::Box box = BoxOf(cmd.box);
@@ -359,7 +528,10 @@ POSEREG_COMMAND(
     "Rotation of one object from an image, its box and its class",
     "Usage: posereg predict --model=MODEL.h5 --heads=HEADS.h5 --image=IMG "
     "--box=x1,y1,x2,y2 --class=car [--tta=flip] [--cache=TRAIN_CACHE.h5] "
-    "[--draw=out.png [--cad=DIR/CAD/car.mat | --dataset=DIR]] [--json]\n\n"
+    "[--draw=out.png [--cad=DIR/CAD/car.mat | --dataset=DIR]] [--json]\n"
+    "posereg predict --model=MODEL.h5 --heads=HEADS.h5 --detections=DETS.csv "
+    "[--image_dir=DIR] [--cache=TRAIN_CACHE.h5] [--tta=flip] --out=PRED.csv"
+    "\n\n"
     "Crops the box (PASCAL one-based inclusive pixels) exactly as posereg "
     "cache "
     "does, runs the model to the heads' feature layer and the class's head, "
@@ -371,7 +543,10 @@ POSEREG_COMMAND(
     "--resize, --border as the cache command. --tta=flip fuses the prediction "
     "with the mirror image's. --draw writes the image with the object's axes "
     "(x red, y green, z blue), the CAD wireframe when a CAD file is given, and "
-    "the class and angles (docs/predict.md).",
+    "the class and angles (docs/predict.md). --detections predicts every box "
+    "of a detector's CSV (image,class,score,x1,y1,x2,y2; image relative to "
+    "--image_dir) the same way and writes the poses to --out, the input of "
+    "posereg eval --detections.",
     RunPredict);
 
 }  // namespace posereg::apps

@@ -25,6 +25,26 @@ so3::Mat3<double> RotationOf(double azimuth_deg, double elevation_deg,
                                   so3::DegToRad(theta_deg));
 }
 
+double GeodesicErrorOf(const Detection& detection,
+                       const DetectionGroundTruth& truth) {
+  return GeodesicErrorDegrees(
+      RotationOf(truth.azimuth_deg, truth.elevation_deg, truth.theta_deg),
+      RotationOf(detection.azimuth_deg, detection.elevation_deg,
+                 detection.theta_deg));
+}
+
+// Unweighted mean of the non-NaN values; NaN when there is none.
+double MeanOfPresent(const std::vector<double>& values) {
+  double sum = 0;
+  int n = 0;
+  for (double v : values) {
+    if (std::isnan(v)) continue;
+    sum += v;
+    ++n;
+  }
+  return n > 0 ? sum / n : kNaN;
+}
+
 }  // namespace
 
 double BoxIoU(const Box& a, const Box& b) {
@@ -94,14 +114,12 @@ std::string ViewCriterion::Name() const {
 
 bool ViewCriterion::Correct(const Detection& detection,
                             const DetectionGroundTruth& truth) const {
+  if (!truth.has_viewpoint) return false;
   if (kind == Kind::kAzimuthBins) {
     return AzimuthBin(detection.azimuth_deg, num_bins) ==
            AzimuthBin(truth.azimuth_deg, num_bins);
   }
-  const double error = GeodesicErrorDegrees(
-      RotationOf(truth.azimuth_deg, truth.elevation_deg, truth.theta_deg),
-      RotationOf(detection.azimuth_deg, detection.elevation_deg,
-                 detection.theta_deg));
+  const double error = GeodesicErrorOf(detection, truth);
   // Strict, with the same rounding tolerance as Acc@pi/6: an error that is
   // the threshold up to rounding is not below it.
   return error < geodesic_threshold_deg - kThresholdToleranceDegrees;
@@ -200,6 +218,104 @@ DetectionMetrics EvaluateDetections(
   metrics.view_average_precision =
       VocAveragePrecision(curves.recall, curves.view_accuracy);
   return metrics;
+}
+
+DetectedBoxErrors ComputeDetectedBoxErrors(
+    const std::vector<Detection>& detections,
+    const std::vector<DetectionGroundTruth>& ground_truth, int class_id) {
+  std::map<std::string, std::vector<const Detection*>> detections_of;
+  for (const Detection& d : detections) {
+    if (d.class_id == class_id) detections_of[d.image_id].push_back(&d);
+  }
+  DetectedBoxErrors out;
+  for (const DetectionGroundTruth& gt : ground_truth) {
+    if (gt.class_id != class_id || gt.difficult || !gt.has_viewpoint) continue;
+    const Detection* best = nullptr;
+    double best_iou = 0;  // a detection must overlap (IoU > 0)
+    auto it = detections_of.find(gt.image_id);
+    if (it != detections_of.end()) {
+      for (const Detection* d : it->second) {
+        const double iou = BoxIoU(d->box, gt.box);
+        if (iou > best_iou ||
+            (best != nullptr && iou == best_iou && d->score > best->score)) {
+          best_iou = iou;
+          best = d;
+        }
+      }
+    }
+    if (best == nullptr) {
+      ++out.num_no_detection;
+    } else {
+      out.errors_deg.push_back(GeodesicErrorOf(*best, gt));
+    }
+  }
+  return out;
+}
+
+DetectionReport EvaluateDetectionRun(
+    const std::vector<Detection>& detections,
+    const std::vector<DetectionGroundTruth>& ground_truth) {
+  DetectionReport report;
+  std::array<int, kNumCategories> detections_per_class{};
+  for (const Detection& d : detections) {
+    CHECK(d.class_id >= 0 && d.class_id < kNumCategories)
+        << "detection class id " << d.class_id;
+    ++detections_per_class[d.class_id];
+  }
+  std::vector<double> ap, arp, med_err;
+  std::array<std::vector<double>, kAvpBinCounts.size()> avp;
+  for (int c = 0; c < kNumCategories; ++c) {
+    CategoryDetectionMetrics m;
+    for (const DetectionGroundTruth& gt : ground_truth) {
+      if (gt.class_id != c) continue;
+      if (gt.difficult) {
+        ++m.num_difficult;
+      } else if (!gt.has_viewpoint) {
+        ++m.num_without_viewpoint;
+      }
+    }
+    const DetectionMetrics arp_metrics =
+        EvaluateDetections(detections, ground_truth, c,
+                           ViewCriterion::Geodesic(kArpThresholdDegrees));
+    m.num_ground_truth = arp_metrics.num_ground_truth;
+    if (m.num_ground_truth == 0) {
+      report.num_unevaluated_detections += detections_per_class[c];
+      continue;
+    }
+    m.num_detections = arp_metrics.num_detections;
+    m.num_true_positives = arp_metrics.num_true_positives;
+    m.average_precision = arp_metrics.average_precision;
+    m.arp = arp_metrics.view_average_precision;
+    for (size_t k = 0; k < kAvpBinCounts.size(); ++k) {
+      m.view_average_precision[k] =
+          EvaluateDetections(detections, ground_truth, c,
+                             ViewCriterion::AzimuthBins(kAvpBinCounts[k]))
+              .view_average_precision;
+      avp[k].push_back(m.view_average_precision[k]);
+    }
+    const DetectedBoxErrors errors =
+        ComputeDetectedBoxErrors(detections, ground_truth, c);
+    m.num_errors = static_cast<int>(errors.errors_deg.size());
+    m.median_error_deg = Median(errors.errors_deg);  // NaN when empty
+    m.num_no_detection = errors.num_no_detection;
+
+    ++report.num_categories_present;
+    if (m.num_errors > 0) ++report.num_categories_with_errors;
+    report.num_ground_truth += m.num_ground_truth;
+    report.num_detections += m.num_detections;
+    report.num_no_detection += m.num_no_detection;
+    ap.push_back(m.average_precision);
+    arp.push_back(m.arp);
+    med_err.push_back(m.median_error_deg);
+    report.categories[c] = m;
+  }
+  report.mean_average_precision = MeanOfPresent(ap);
+  for (size_t k = 0; k < kAvpBinCounts.size(); ++k) {
+    report.mean_view_average_precision[k] = MeanOfPresent(avp[k]);
+  }
+  report.mean_arp = MeanOfPresent(arp);
+  report.mean_median_error_deg = MeanOfPresent(med_err);
+  return report;
 }
 
 }  // namespace posereg::eval

@@ -22,11 +22,29 @@
 //       mpre_i.
 // Boxes are [x1 y1 x2 y2] one-based inclusive pixels, so widths are
 // x2 - x1 + 1 (VOC's "+1 widths").
+//
+// A ground-truth object without a usable viewpoint still counts in N_gt
+// (the detector should find it) but a detection matched to it never has the
+// correct view, and it has no detected-box error.
+//
+// Detected-box MedErr (the pose regression paper's table with detected
+// boxes), for one class: every non-difficult ground-truth box with a
+// viewpoint takes, among the detections of its class in its image, the one
+// of largest IoU with it (ties: the higher score, then the earlier one in
+// the list), whatever that IoU; its error is GeodesicErrorDegrees(R_gt,
+// R_det). A box that no detection overlaps (IoU 0 with every one) has no
+// error: it is counted as "no detection" and left out of the median. A
+// detection may serve several boxes; no IoU threshold and no score order
+// are involved.
 #ifndef POSEREG_SRC_EVAL_DETECTION_METRICS_H_
 #define POSEREG_SRC_EVAL_DETECTION_METRICS_H_
 
+#include <array>
+#include <optional>
 #include <string>
 #include <vector>
+
+#include "src/eval/metrics.h"
 
 namespace posereg::eval {
 
@@ -53,6 +71,8 @@ struct DetectionGroundTruth {
   int class_id = -1;
   Box box;
   bool difficult = false;
+  // False when the annotation has no usable angles (see above).
+  bool has_viewpoint = true;
   double azimuth_deg = 0, elevation_deg = 0, theta_deg = 0;
 };
 
@@ -107,6 +127,67 @@ DetectionMetrics EvaluateDetections(
     const std::vector<Detection>& detections,
     const std::vector<DetectionGroundTruth>& ground_truth, int class_id,
     const ViewCriterion& criterion);
+
+// The detected-box errors of one class (rule above), in ground-truth order.
+struct DetectedBoxErrors {
+  std::vector<double> errors_deg;  // one per box that a detection overlaps
+  int num_no_detection = 0;        // boxes that no detection overlaps
+};
+
+DetectedBoxErrors ComputeDetectedBoxErrors(
+    const std::vector<Detection>& detections,
+    const std::vector<DetectionGroundTruth>& ground_truth, int class_id);
+
+// The view criteria of the tables: AVP with these azimuth bin counts, and
+// ARP_pi/6 (geodesic error < 30 degrees; the released computeARP.m: IoU >=
+// 0.5, difficult objects excluded).
+constexpr std::array<int, 4> kAvpBinCounts = {4, 8, 16, 24};
+constexpr double kArpThresholdDegrees = 30.0;
+
+// Everything the detection tables show for one class.
+struct CategoryDetectionMetrics {
+  int num_ground_truth = 0;       // non-difficult objects (N_gt)
+  int num_difficult = 0;          // left out of N_gt
+  int num_without_viewpoint = 0;  // in N_gt, never a correct view
+  int num_detections = 0;
+  int num_true_positives = 0;
+  double average_precision = 0;                    // AP
+  std::array<double, 4> view_average_precision{};  // AVP_N, kAvpBinCounts
+  double arp = 0;                                  // ARP_pi/6
+  // Detected-box errors: their count, their median (NaN when there are
+  // none) and the boxes without an overlapping detection.
+  int num_errors = 0;
+  double median_error_deg = 0;
+  int num_no_detection = 0;
+};
+
+// One run: the categories with ground truth (N_gt > 0; others are empty),
+// and unweighted means over them. The MedErr mean is over the categories
+// that have at least one detected-box error.
+struct DetectionReport {
+  std::array<std::optional<CategoryDetectionMetrics>, kNumCategories>
+      categories;
+  int num_categories_present = 0;
+  int num_categories_with_errors = 0;
+  // Detections of classes without ground truth: not evaluated.
+  int num_unevaluated_detections = 0;
+  double mean_average_precision = 0;                    // NaN when none present
+  std::array<double, 4> mean_view_average_precision{};  // NaN likewise
+  double mean_arp = 0;
+  double mean_median_error_deg = 0;  // NaN when no category has errors
+  int num_ground_truth = 0;          // sums over the categories present
+  int num_detections = 0;
+  int num_no_detection = 0;
+
+  bool AllCategoriesPresent() const {
+    return num_categories_present == kNumCategories;
+  }
+};
+
+// AP, AVP_4/8/16/24, ARP_pi/6 and the detected-box MedErr of every class.
+DetectionReport EvaluateDetectionRun(
+    const std::vector<Detection>& detections,
+    const std::vector<DetectionGroundTruth>& ground_truth);
 
 }  // namespace posereg::eval
 

@@ -64,6 +64,12 @@ bool WriteAll(const std::vector<Output>& outputs, std::string* error) {
   return true;
 }
 
+// `directory` with a trailing '/' (none for an empty directory).
+std::string DirectoryPrefix(const std::string& directory) {
+  return directory.empty() || directory.back() == '/' ? directory
+                                                      : directory + "/";
+}
+
 bool WriteResults(const std::string& directory,
                   const std::vector<NamedReport>& runs,
                   const std::string* per_sample_csv, std::string* error) {
@@ -73,9 +79,7 @@ bool WriteResults(const std::string& directory,
   const std::string markdown = ResultsMarkdown(runs);
   const std::string csv = ResultsCsv(runs);
   const std::string json = ResultsJson(runs);
-  const std::string base = directory.empty() || directory.back() == '/'
-                               ? directory
-                               : directory + "/";
+  const std::string base = DirectoryPrefix(directory);
   std::vector<Output> outputs = {
       {base + kResultsMarkdownFile, markdown.data(), markdown.size()},
       {base + kResultsCsvFile, csv.data(), csv.size()},
@@ -139,6 +143,21 @@ bool WriteEvalResults(
     const std::vector<PoseGroundTruth>& ground_truth, std::string* error) {
   const std::string per_sample = PerSampleCsv(runs, predictions, ground_truth);
   return WriteResults(directory, runs, &per_sample, error);
+}
+
+bool WriteDetectionEvalResults(const std::string& directory,
+                               const std::vector<NamedDetectionReport>& runs,
+                               std::string* error) {
+  if (!util::MakeDirectories(directory, error)) return false;
+  const std::string markdown = ResultsMarkdown(runs);
+  const std::string csv = ResultsCsv(runs);
+  const std::string json = ResultsJson(runs);
+  const std::string base = DirectoryPrefix(directory);
+  return WriteAll(
+      {{base + kResultsMarkdownFile, markdown.data(), markdown.size()},
+       {base + kResultsCsvFile, csv.data(), csv.size()},
+       {base + kResultsJsonFile, json.data(), json.size()}},
+      error);
 }
 
 }  // namespace posereg::eval

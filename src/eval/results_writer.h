@@ -5,6 +5,7 @@
 //   medErr.png    grouped bar chart of MedErr (DrawMedianErrorChart)
 //   per_sample.csv  one row per run and ground-truth sample (PerSampleCsv),
 //                 when the predictions are given
+// (the detection mode writes the first three, from its own tables).
 // All of them are first written to temporary files beside their final names and
 // renamed only when every one was written, so a failure leaves no
 // half-written output (at worst, on a failing rename, an older complete one).
@@ -53,6 +54,12 @@ bool WriteEvalResults(
     const std::string& directory, const std::vector<NamedReport>& runs,
     const std::vector<std::vector<PosePrediction>>& predictions,
     const std::vector<PoseGroundTruth>& ground_truth, std::string* error);
+
+// `posereg eval --detections`: results.md, results.csv and results.json of
+// the detection tables (tables.h), committed together as above.
+bool WriteDetectionEvalResults(const std::string& directory,
+                               const std::vector<NamedDetectionReport>& runs,
+                               std::string* error);
 
 }  // namespace posereg::eval
 

@@ -69,26 +69,58 @@ std::string MarkdownEscape(const std::string& s) {
   return out;
 }
 
-void MarkdownTable(const std::vector<NamedReport>& runs, Metric metric,
-                   std::ostringstream* out) {
-  const int decimals = metric == Metric::kMedErr ? 1 : 2;
+// One row of a Markdown table: the run, the 12 category cells and the mean
+// (NaN shown as "-"), whether the mean is over fewer than the 12 categories
+// (shown "*"), and the cells of any extra columns after the mean.
+struct MarkdownRow {
+  std::string run;
+  std::array<double, kNumCategories + 1> values;
+  bool partial_mean = false;
+  std::vector<std::string> extra;
+};
+
+// | run | aero | ... | tv | mean | <extra columns> |, numbers with
+// `decimals` decimals after multiplying by `scale`.
+void WriteMarkdownTable(const std::vector<MarkdownRow>& rows, int decimals,
+                        double scale,
+                        const std::vector<std::string>& extra_columns,
+                        std::ostringstream* out) {
   *out << "| run |";
   for (const std::string& name : ShortCategoryNames())
     *out << " " << name << " |";
-  *out << " mean |\n|---|";
-  for (int c = 0; c <= kNumCategories; ++c) *out << "---:|";
+  *out << " mean |";
+  for (const std::string& name : extra_columns) *out << " " << name << " |";
+  *out << "\n|---|";
+  for (size_t c = 0; c <= kNumCategories + extra_columns.size(); ++c)
+    *out << "---:|";
   *out << "\n";
-  for (const NamedReport& run : runs) {
-    *out << "| " << MarkdownEscape(run.name) << " |";
+  for (const MarkdownRow& row : rows) {
+    *out << "| " << MarkdownEscape(row.run) << " |";
     for (int c = 0; c <= kNumCategories; ++c) {
-      const double value = Cell(run.report, metric, c);
-      *out << " " << (std::isnan(value) ? "-" : Format(value, decimals));
-      if (c == kNumCategories && !run.report.AllCategoriesPresent())
-        *out << "*";
+      const double value = row.values[c];
+      *out << " "
+           << (std::isnan(value) ? "-" : Format(scale * value, decimals));
+      if (c == kNumCategories && row.partial_mean) *out << "*";
       *out << " |";
     }
+    for (const std::string& cell : row.extra) *out << " " << cell << " |";
     *out << "\n";
   }
+}
+
+void MarkdownTable(const std::vector<NamedReport>& runs, Metric metric,
+                   std::ostringstream* out) {
+  std::vector<MarkdownRow> rows;
+  for (const NamedReport& run : runs) {
+    MarkdownRow row;
+    row.run = run.name;
+    for (int c = 0; c <= kNumCategories; ++c) {
+      row.values[c] = Cell(run.report, metric, c);
+    }
+    row.partial_mean = !run.report.AllCategoriesPresent();
+    rows.push_back(row);
+  }
+  WriteMarkdownTable(rows, metric == Metric::kMedErr ? 1 : 2, 1.0, {}, out);
 }
 
 nlohmann::json JsonNumber(double value) {
@@ -107,6 +139,130 @@ nlohmann::json PerCategoryJson(
         categories[c] ? to_json(*categories[c]) : nlohmann::json(nullptr);
   }
   return out;
+}
+
+// The detection tables, in the order they are printed.
+enum class DetectionMetric { kAp, kAvp4, kAvp8, kAvp16, kAvp24, kArp, kMedErr };
+constexpr DetectionMetric kDetectionMetrics[] = {
+    DetectionMetric::kAp,    DetectionMetric::kAvp4,  DetectionMetric::kAvp8,
+    DetectionMetric::kAvp16, DetectionMetric::kAvp24, DetectionMetric::kArp,
+    DetectionMetric::kMedErr};
+
+// Index into kAvpBinCounts of an AVP metric, else -1.
+int AvpIndex(DetectionMetric metric) {
+  switch (metric) {
+    case DetectionMetric::kAvp4:
+      return 0;
+    case DetectionMetric::kAvp8:
+      return 1;
+    case DetectionMetric::kAvp16:
+      return 2;
+    case DetectionMetric::kAvp24:
+      return 3;
+    default:
+      return -1;
+  }
+}
+
+// The metric's name in the CSV and JSON tables.
+std::string DetectionMetricName(DetectionMetric metric) {
+  if (const int k = AvpIndex(metric); k >= 0) {
+    return "AVP" + std::to_string(kAvpBinCounts[k]);
+  }
+  switch (metric) {
+    case DetectionMetric::kAp:
+      return "AP";
+    case DetectionMetric::kArp:
+      return "ARP@pi/6";
+    default:
+      return "MedErr";
+  }
+}
+
+// Its key in results.json's per-category objects and run means.
+std::string DetectionMetricKey(DetectionMetric metric) {
+  if (const int k = AvpIndex(metric); k >= 0) {
+    return "avp" + std::to_string(kAvpBinCounts[k]);
+  }
+  switch (metric) {
+    case DetectionMetric::kAp:
+      return "ap";
+    case DetectionMetric::kArp:
+      return "arp_pi6";
+    default:
+      return "med_err_deg";
+  }
+}
+
+double CategoryValue(const CategoryDetectionMetrics& m,
+                     DetectionMetric metric) {
+  if (const int k = AvpIndex(metric); k >= 0) {
+    return m.view_average_precision[k];
+  }
+  switch (metric) {
+    case DetectionMetric::kAp:
+      return m.average_precision;
+    case DetectionMetric::kArp:
+      return m.arp;
+    default:
+      return m.median_error_deg;
+  }
+}
+
+// Category c (0..11) or the mean (c == 12); NaN when absent.
+double DetectionCell(const DetectionReport& report, DetectionMetric metric,
+                     int c) {
+  if (c == kNumCategories) {
+    if (const int k = AvpIndex(metric); k >= 0) {
+      return report.mean_view_average_precision[k];
+    }
+    switch (metric) {
+      case DetectionMetric::kAp:
+        return report.mean_average_precision;
+      case DetectionMetric::kArp:
+        return report.mean_arp;
+      default:
+        return report.mean_median_error_deg;
+    }
+  }
+  const auto& category = report.categories[c];
+  return category ? CategoryValue(*category, metric) : std::nan("");
+}
+
+// The mean of the metric is over fewer than the 12 categories.
+bool PartialMean(const DetectionReport& report, DetectionMetric metric) {
+  return metric == DetectionMetric::kMedErr
+             ? report.num_categories_with_errors < kNumCategories
+             : !report.AllCategoriesPresent();
+}
+
+std::string DetectionHeading(DetectionMetric metric) {
+  if (const int k = AvpIndex(metric); k >= 0) {
+    const int n = kAvpBinCounts[k];
+    return "### AVP_" + std::to_string(n) +
+           " (%, a true positive counts when its azimuth falls in the "
+           "ground truth's bin of " +
+           std::to_string(n) + ")";
+  }
+  switch (metric) {
+    case DetectionMetric::kAp:
+      return "### AP (detection, VOC all-point average precision, %, higher "
+             "is better)";
+    case DetectionMetric::kArp:
+      return "### ARP_pi/6 (%, a true positive counts when its geodesic "
+             "error is < 30 degrees)";
+    default:
+      return "### MedErr with detected boxes (degrees, lower is better; "
+             "no det.: ground-truth boxes that no detection overlaps, not in "
+             "the median)";
+  }
+}
+
+// A count per category, or "-" for an absent category.
+template <typename Count>
+std::string CountCell(const std::optional<CategoryDetectionMetrics>& category,
+                      Count count) {
+  return category ? std::to_string(count(*category)) : "-";
 }
 
 }  // namespace
@@ -271,6 +427,183 @@ std::string ResultsJson(const std::vector<NamedReport>& runs) {
           });
       entry["distribution"] = distribution;
     }
+    json_runs.push_back(entry);
+  }
+  root["runs"] = json_runs;
+  root["tables"] = tables;
+  return root.dump(2) + "\n";
+}
+
+std::string ResultsMarkdown(const std::vector<NamedDetectionReport>& runs) {
+  std::ostringstream out;
+  bool first = true;
+  for (DetectionMetric metric : kDetectionMetrics) {
+    out << (first ? "" : "\n") << DetectionHeading(metric) << "\n\n";
+    first = false;
+    const bool med_err = metric == DetectionMetric::kMedErr;
+    std::vector<MarkdownRow> rows;
+    for (const NamedDetectionReport& run : runs) {
+      MarkdownRow row;
+      row.run = run.name;
+      for (int c = 0; c <= kNumCategories; ++c) {
+        row.values[c] = DetectionCell(run.report, metric, c);
+      }
+      row.partial_mean = PartialMean(run.report, metric);
+      if (med_err) row.extra = {std::to_string(run.report.num_no_detection)};
+      rows.push_back(row);
+    }
+    WriteMarkdownTable(rows, 1, med_err ? 1.0 : 100.0,
+                       med_err ? std::vector<std::string>{"no det."}
+                               : std::vector<std::string>{},
+                       &out);
+  }
+  // Counts: one row per run and kind, the total last.
+  out << "\n### Counts (ground truth: non-difficult objects; no det.: "
+         "ground-truth boxes that no detection overlaps)\n\n| run | |";
+  for (const std::string& name : ShortCategoryNames())
+    out << " " << name << " |";
+  out << " total |\n|---|---|";
+  for (int c = 0; c <= kNumCategories; ++c) out << "---:|";
+  out << "\n";
+  using Count = int (*)(const CategoryDetectionMetrics&);
+  const std::pair<const char*, Count> kCounts[] = {
+      {"ground truth",
+       [](const CategoryDetectionMetrics& m) { return m.num_ground_truth; }},
+      {"detections",
+       [](const CategoryDetectionMetrics& m) { return m.num_detections; }},
+      {"no det.",
+       [](const CategoryDetectionMetrics& m) { return m.num_no_detection; }}};
+  for (const NamedDetectionReport& run : runs) {
+    for (const auto& [label, count] : kCounts) {
+      out << "| " << MarkdownEscape(run.name) << " | " << label << " |";
+      int total = 0;
+      for (int c = 0; c < kNumCategories; ++c) {
+        const auto& category = run.report.categories[c];
+        out << " " << CountCell(category, count) << " |";
+        if (category) total += count(*category);
+      }
+      out << " " << total << " |\n";
+    }
+  }
+  bool any_partial = false;
+  bool unevaluated = false;
+  for (const NamedDetectionReport& run : runs) {
+    for (DetectionMetric metric : kDetectionMetrics) {
+      any_partial = any_partial || PartialMean(run.report, metric);
+    }
+    unevaluated = unevaluated || run.report.num_unevaluated_detections > 0;
+  }
+  if (any_partial) {
+    out << "\n\\* mean over the categories present only (not all 12 have "
+           "ground truth, or for MedErr a detected-box error), not "
+           "comparable with the paper's mean.\n";
+  }
+  if (unevaluated) {
+    for (const NamedDetectionReport& run : runs) {
+      if (run.report.num_unevaluated_detections == 0) continue;
+      out << "\n"
+          << MarkdownEscape(run.name) << ": "
+          << run.report.num_unevaluated_detections
+          << " detections of classes without ground truth in the split are "
+             "not evaluated.\n";
+    }
+  }
+  return out.str();
+}
+
+std::string ResultsCsv(const std::vector<NamedDetectionReport>& runs) {
+  std::vector<std::string> columns = {"metric", "run"};
+  for (const char* name : data::Pascal3dClasses()) columns.push_back(name);
+  columns.push_back("mean");
+  util::CsvTable table(columns);
+  for (DetectionMetric metric : kDetectionMetrics) {
+    for (const NamedDetectionReport& run : runs) {
+      std::vector<std::string> fields = {DetectionMetricName(metric), run.name};
+      for (int c = 0; c <= kNumCategories; ++c) {
+        const double value = DetectionCell(run.report, metric, c);
+        fields.push_back(std::isnan(value) ? "" : Format(value, 6));
+      }
+      table.AddRow(fields);
+    }
+  }
+  // Counts: integers per category, the mean column empty.
+  using Count = int (*)(const CategoryDetectionMetrics&);
+  const std::pair<const char*, Count> kCounts[] = {
+      {"NumGroundTruth",
+       [](const CategoryDetectionMetrics& m) { return m.num_ground_truth; }},
+      {"NumDetections",
+       [](const CategoryDetectionMetrics& m) { return m.num_detections; }},
+      {"NoDetection",
+       [](const CategoryDetectionMetrics& m) { return m.num_no_detection; }}};
+  for (const auto& [name, count] : kCounts) {
+    for (const NamedDetectionReport& run : runs) {
+      std::vector<std::string> fields = {name, run.name};
+      for (int c = 0; c < kNumCategories; ++c) {
+        const auto& category = run.report.categories[c];
+        fields.push_back(category ? std::to_string(count(*category)) : "");
+      }
+      fields.push_back("");
+      table.AddRow(fields);
+    }
+  }
+  return table.text();
+}
+
+std::string ResultsJson(const std::vector<NamedDetectionReport>& runs) {
+  nlohmann::json root;
+  root["mode"] = "detections";
+  nlohmann::json categories = nlohmann::json::array();
+  for (const char* name : data::Pascal3dClasses()) categories.push_back(name);
+  root["categories"] = categories;
+  nlohmann::json columns = categories;
+  columns.push_back("mean");
+
+  nlohmann::json tables;
+  for (DetectionMetric metric : kDetectionMetrics) {
+    nlohmann::json table;
+    table["columns"] = columns;
+    table["rows"] = nlohmann::json::array();
+    for (const NamedDetectionReport& run : runs) {
+      nlohmann::json values = nlohmann::json::array();
+      for (int c = 0; c <= kNumCategories; ++c) {
+        values.push_back(JsonNumber(DetectionCell(run.report, metric, c)));
+      }
+      table["rows"].push_back({{"run", run.name}, {"values", values}});
+    }
+    tables[DetectionMetricName(metric)] = table;
+  }
+  nlohmann::json json_runs = nlohmann::json::array();
+  for (const NamedDetectionReport& run : runs) {
+    const DetectionReport& r = run.report;
+    nlohmann::json entry;
+    entry["name"] = run.name;
+    entry["num_ground_truth"] = r.num_ground_truth;
+    entry["num_detections"] = r.num_detections;
+    entry["num_no_detection"] = r.num_no_detection;
+    entry["num_unevaluated_detections"] = r.num_unevaluated_detections;
+    entry["num_categories_present"] = r.num_categories_present;
+    entry["num_categories_with_errors"] = r.num_categories_with_errors;
+    entry["all_categories_present"] = r.AllCategoriesPresent();
+    for (DetectionMetric metric : kDetectionMetrics) {
+      entry["mean_" + DetectionMetricKey(metric)] =
+          JsonNumber(DetectionCell(r, metric, kNumCategories));
+    }
+    entry["per_category"] =
+        PerCategoryJson(r.categories, [](const CategoryDetectionMetrics& m) {
+          nlohmann::json j = {
+              {"num_ground_truth", m.num_ground_truth},
+              {"num_difficult", m.num_difficult},
+              {"num_without_viewpoint", m.num_without_viewpoint},
+              {"num_detections", m.num_detections},
+              {"num_true_positives", m.num_true_positives},
+              {"num_errors", m.num_errors},
+              {"num_no_detection", m.num_no_detection}};
+          for (DetectionMetric metric : kDetectionMetrics) {
+            j[DetectionMetricKey(metric)] =
+                JsonNumber(CategoryValue(m, metric));
+          }
+          return j;
+        });
     json_runs.push_back(entry);
   }
   root["runs"] = json_runs;

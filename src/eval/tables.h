@@ -12,6 +12,7 @@
 #include <utility>
 #include <vector>
 
+#include "src/eval/detection_metrics.h"
 #include "src/eval/distribution_metrics.h"
 #include "src/eval/metrics.h"
 
@@ -50,6 +51,40 @@ std::string ResultsCsv(const std::vector<NamedReport>& runs);
 // "rows": [{"run", "values": [...13, null where absent...]}]},
 // "Acc@pi/6": {...}}}.
 std::string ResultsJson(const std::vector<NamedReport>& runs);
+
+// ------------------------------------------- detections (eval --detections)
+
+struct NamedDetectionReport {
+  std::string name;  // row label
+  DetectionReport report;
+};
+
+// The detection tables in the paper's layout (rows = runs, columns = the 12
+// categories and the mean): AP, AVP_4, AVP_8, AVP_16, AVP_24, ARP_pi/6 (in
+// percent, one decimal), the detected-box MedErr (degrees, one decimal;
+// extra column "no det.": the run's ground-truth boxes that no detection
+// overlaps), then a table of counts per category (ground truth, detections,
+// no det., and their totals). "*" marks a mean over fewer than 12
+// categories (for MedErr: categories with a detected-box error).
+std::string ResultsMarkdown(const std::vector<NamedDetectionReport>& runs);
+
+// Header metric,run,aeroplane,...,tvmonitor,mean; metric rows AP, AVP4,
+// AVP8, AVP16, AVP24, ARP@pi/6 (fractions), MedErr (degrees), 6 decimals,
+// empty for an absent category; then count rows NumGroundTruth,
+// NumDetections, NoDetection (integers, the mean cell empty).
+std::string ResultsCsv(const std::vector<NamedDetectionReport>& runs);
+
+// {"mode": "detections", "categories": [...], "runs": [{"name",
+// "num_ground_truth", "num_detections", "num_no_detection",
+// "num_unevaluated_detections", "num_categories_present",
+// "num_categories_with_errors", "all_categories_present", "mean_ap",
+// "mean_avp4", "mean_avp8", "mean_avp16", "mean_avp24", "mean_arp_pi6",
+// "mean_med_err_deg", "per_category": {cls: {"num_ground_truth",
+// "num_difficult", "num_without_viewpoint", "num_detections",
+// "num_true_positives", "num_errors", "num_no_detection", "ap", "avp4",
+// ..., "arp_pi6", "med_err_deg"} or null}}], "tables": {"AP": {"columns",
+// "rows"}, "AVP4", ..., "ARP@pi/6", "MedErr"}}; fractions, NaN as null.
+std::string ResultsJson(const std::vector<NamedDetectionReport>& runs);
 
 }  // namespace posereg::eval
 
