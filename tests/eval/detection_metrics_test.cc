@@ -270,5 +270,135 @@ TEST(ViewCriterionTest, Names) {
   EXPECT_EQ(ViewCriterion::Geodesic(30).Name(), "ARP30");
 }
 
+TEST(ViewCriterionTest, GroundTruthWithoutViewpointIsNeverCorrect) {
+  DetectionGroundTruth g = Gt("A", Box{1, 1, 10, 10}, 10);
+  const Detection d = Det("A", Box{1, 1, 10, 10}, 1, 10);
+  EXPECT_TRUE(ViewCriterion::AzimuthBins(4).Correct(d, g));
+  EXPECT_TRUE(ViewCriterion::Geodesic(30).Correct(d, g));
+  g.has_viewpoint = false;
+  EXPECT_FALSE(ViewCriterion::AzimuthBins(4).Correct(d, g));
+  EXPECT_FALSE(ViewCriterion::Geodesic(30).Correct(d, g));
+  // It is still a ground-truth object: found, AP 1; its view never counts.
+  const DetectionMetrics m =
+      EvaluateDetections({d}, {g}, 5, ViewCriterion::Geodesic(30));
+  EXPECT_EQ(m.num_ground_truth, 1);
+  EXPECT_DOUBLE_EQ(m.average_precision, 1.0);
+  EXPECT_DOUBLE_EQ(m.view_average_precision, 0.0);
+}
+
+// Detected-box errors (e = t = 0, so errors are azimuth differences):
+//   image A: g1 (az 10) overlapped by a detection of IoU .9 (score .9,
+//            az 10) stored first and one of IoU 1 (score .1, az 20): the
+//            larger IoU wins whatever the score -> 10, not 0;
+//   image A: g2 difficult -> no error, not counted;
+//   image B: g3 (az 100) overlapped by d3 and d4 with the same IoU (1):
+//            d4 has the higher score (az 130) -> 30, though stored later;
+//   image B: g4 (az 0) with two detections of equal IoU and score: the
+//            earlier (az 5) -> 5;
+//   image C: g5 only touched by a detection of another class, and by a
+//            detection of its class with IoU 0 -> no detection;
+//   image D: g6 without a viewpoint -> neither error nor no detection;
+//   image E: g7 with a detection whose IoU is tiny (1/199) -> it counts
+//            (no IoU threshold): error |50 - 290| = 120.
+TEST(DetectedBoxErrorsTest, LargestIoUThenScoreThenStoredOrder) {
+  std::vector<DetectionGroundTruth> gt = {
+      Gt("A", Box{1, 1, 10, 10}, 10),
+      Gt("A", Box{50, 50, 60, 60}, 10, /*difficult=*/true),
+      Gt("B", Box{1, 1, 10, 10}, 100),
+      Gt("B", Box{100, 100, 109, 109}, 0),
+      Gt("C", Box{1, 1, 10, 10}, 0),
+      Gt("D", Box{1, 1, 10, 10}, 0),
+      Gt("E", Box{1, 1, 10, 10}, 50)};
+  gt[5].has_viewpoint = false;
+  const std::vector<Detection> dets = {
+      Det("A", Box{2, 1, 10, 10}, 0.9, 10),  // IoU 90/100
+      Det("A", Box{1, 1, 10, 10}, 0.1, 20),  // IoU 1
+      Det("A", Box{50, 50, 60, 60}, 0.9, 10),
+      Det("B", Box{1, 1, 10, 10}, 0.2, 100),
+      Det("B", Box{1, 1, 10, 10}, 0.8, 130),
+      Det("B", Box{100, 100, 109, 109}, 0.5, 5),
+      Det("B", Box{100, 100, 109, 109}, 0.5, 45),
+      Det("C", Box{1, 1, 10, 10}, 0.9, 0, /*cls=*/4),
+      Det("C", Box{11, 1, 20, 10}, 0.9, 0),
+      Det("D", Box{1, 1, 10, 10}, 0.9, 0),
+      Det("E", Box{10, 10, 19, 19}, 0.9, 290)};
+  const DetectedBoxErrors e = ComputeDetectedBoxErrors(dets, gt, 5);
+  ASSERT_EQ(e.errors_deg.size(), 4u);
+  EXPECT_NEAR(e.errors_deg[0], 10, 1e-9);
+  EXPECT_NEAR(e.errors_deg[1], 30, 1e-9);
+  EXPECT_NEAR(e.errors_deg[2], 5, 1e-9);
+  EXPECT_NEAR(e.errors_deg[3], 120, 1e-9);
+  EXPECT_EQ(e.num_no_detection, 1);
+}
+
+// EvaluateDetectionRun on the scenario above (car) plus one chair: every
+// number per category, and the means over the two categories present.
+TEST_F(DetectionScenario, RunReportsEveryMetricPerCategoryAndTheirMeans) {
+  gt.push_back(Gt("A", Box{200, 200, 249, 249}, 90, false, /*cls=*/6));
+  gt.push_back(Gt("B", Box{200, 200, 249, 249}, 90, false, /*cls=*/6));
+  // The chair in A is found with theta 40 (error 40: ARP wrong, every AVP
+  // right); the chair in B is missed (no detection), so chair AP = .5.
+  Detection chair = Det("A", Box{200, 200, 249, 249}, 0.5, 90, /*cls=*/6);
+  chair.theta_deg = 40;
+  detections.push_back(chair);
+  detections.push_back(Det("A", Box{1, 1, 5, 5}, 0.5, 0, /*cls=*/9));  // sofa
+  const DetectionReport r = EvaluateDetectionRun(detections, gt);
+  EXPECT_EQ(r.num_categories_present, 2);
+  EXPECT_EQ(r.num_categories_with_errors, 2);
+  EXPECT_FALSE(r.AllCategoriesPresent());
+  EXPECT_EQ(r.num_unevaluated_detections, 2);  // the sofa and the bus
+  ASSERT_TRUE(r.categories[5].has_value());
+  ASSERT_TRUE(r.categories[6].has_value());
+  EXPECT_FALSE(r.categories[4].has_value());  // bus: no ground truth
+  const CategoryDetectionMetrics& car = *r.categories[5];
+  EXPECT_EQ(car.num_ground_truth, 2);
+  EXPECT_EQ(car.num_difficult, 1);
+  EXPECT_EQ(car.num_detections, 5);
+  EXPECT_EQ(car.num_true_positives, 2);
+  EXPECT_NEAR(car.average_precision, 0.45, 1e-15);
+  // AVP4 .35 (above); AVP8 (width 45): d1 20 vs 10 bin 0 = 0 -> .35;
+  // AVP16 (width 22.5): 20 -> bin 1, 10 -> bin 0 -> 0; AVP24 .35 (above).
+  EXPECT_NEAR(car.view_average_precision[0], 0.35, 1e-15);
+  EXPECT_NEAR(car.view_average_precision[1], 0.35, 1e-15);
+  EXPECT_NEAR(car.view_average_precision[2], 0.0, 1e-15);
+  EXPECT_NEAR(car.view_average_precision[3], 0.35, 1e-15);
+  EXPECT_NEAR(car.arp, 0.35, 1e-15);
+  // Detected boxes: g1 -> d1 (IoU 1, az 20; d2 has IoU 490/510) error 10;
+  // g3 -> d4 (az 200) error 100; median 55.
+  EXPECT_EQ(car.num_errors, 2);
+  EXPECT_NEAR(car.median_error_deg, 55, 1e-9);
+  EXPECT_EQ(car.num_no_detection, 0);
+  const CategoryDetectionMetrics& chair_m = *r.categories[6];
+  EXPECT_EQ(chair_m.num_ground_truth, 2);
+  EXPECT_DOUBLE_EQ(chair_m.average_precision, 0.5);
+  for (double avp : chair_m.view_average_precision) EXPECT_DOUBLE_EQ(avp, 0.5);
+  EXPECT_DOUBLE_EQ(chair_m.arp, 0.0);
+  EXPECT_NEAR(chair_m.median_error_deg, 40, 1e-9);
+  EXPECT_EQ(chair_m.num_no_detection, 1);
+  EXPECT_NEAR(r.mean_average_precision, (0.45 + 0.5) / 2, 1e-15);
+  EXPECT_NEAR(r.mean_view_average_precision[2], 0.25, 1e-15);
+  EXPECT_NEAR(r.mean_arp, 0.35 / 2, 1e-15);
+  EXPECT_NEAR(r.mean_median_error_deg, (55 + 40) / 2.0, 1e-9);
+  EXPECT_EQ(r.num_ground_truth, 4);
+  EXPECT_EQ(r.num_detections, 6);
+  EXPECT_EQ(r.num_no_detection, 1);
+}
+
+TEST(DetectionRunTest, CategoryWithoutErrorsLeavesTheMedErrMean) {
+  // A car found with pose, a chair never detected: chair AP 0 (present),
+  // chair MedErr NaN (absent from the MedErr mean).
+  const std::vector<DetectionGroundTruth> gt = {
+      Gt("A", Box{1, 1, 10, 10}, 0, false, 5),
+      Gt("A", Box{50, 50, 60, 60}, 0, false, 6)};
+  const DetectionReport r =
+      EvaluateDetectionRun({Det("A", Box{1, 1, 10, 10}, 1, 12, 5)}, gt);
+  EXPECT_EQ(r.num_categories_present, 2);
+  EXPECT_EQ(r.num_categories_with_errors, 1);
+  EXPECT_DOUBLE_EQ(r.categories[6]->average_precision, 0.0);
+  EXPECT_TRUE(std::isnan(r.categories[6]->median_error_deg));
+  EXPECT_NEAR(r.mean_median_error_deg, 12, 1e-9);
+  EXPECT_DOUBLE_EQ(r.mean_average_precision, 0.5);
+}
+
 }  // namespace
 }  // namespace posereg::eval
