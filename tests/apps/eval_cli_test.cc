@@ -2,7 +2,9 @@
 // process: good input writes the five outputs, bad input exits non-zero with
 // one line naming the problem and writes nothing; third-party layouts
 // (quoted fields, extra columns, the PASCAL3D+ pose list, radians) and
-// per_sample.csv in both modes.
+// per_sample.csv in both modes. The detection mode (`--detections
+// --dataset --split`) on a hand-made dataset whose every number is worked
+// out below, and its bad input.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -26,6 +28,7 @@
 #include "src/features/feature_cache.h"
 #include "src/features/synthetic_cache.h"
 #include "src/util/csv.h"
+#include "tests/apps/detection_test_dataset.h"
 #include "tests/cli_test_util.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 #include "tests/fixtures/shared_pascal3d.h"
@@ -524,6 +527,260 @@ TEST_F(EvalCliTest, SharedPoseListAgainstTheProjectsGroundTruth) {
   EXPECT_LT(run["mean_med_err_deg"].get<double>(), 1e-6);
   const auto rows = CheckPerSampleAgainstJson(Out(), 2108);
   EXPECT_EQ(rows.count({"voc12val_easy_poses", "2008_000021_1"}), 1u);
+}
+
+// ------------------------------------------------------------ detections
+
+// The dataset (annotation files only; images are 400 x 300), split
+// pascal_val = v1, v2, v3 and pascal_train = t1:
+//   car_pascal/v1    A car [1 1 100 100] az 10; B car [201 1 300 100]
+//                    difficult; a chair (other class: not a car object)
+//   chair_pascal/v1  F chair [101 101 150 150] az 45 (and the cars, which
+//                    are not chair objects)
+//   car_pascal/v2    C car [1 1 100 100] az 200 el 10
+//   chair_pascal/v2  G chair [1 1 50 50] az 90
+//   car_pascal/v3    E car [50 50 149 149] without viewpoint
+//   car_pascal/t1    a car (not in the split)
+// The detections (file order; e = t = 0 unless given):
+//   d1 v1 car  .9  = A, az 20         TP, error 10
+//   d2 v1 car  .8  = B                FP (difficult objects are removed)
+//   d3 v2 car  .7  [11 1 110 100] az 250 el 10: IoU 9000/11000 with C, TP,
+//                  error 50 (equal e and t: R_C^T R = Rz(200 - 250))
+//   d4 v2 car  .6  = C, az 200 el 10  FP (C taken), but C's largest IoU
+//   d5 v3 car  .95 = E                TP, never a correct view
+//   d6 v3 car  .5  elsewhere          FP
+//   d7 v1 chair .4 = F, az 45 theta 40: TP, error 40 (in-plane only)
+//   d8 v1 bus  .3                     no bus ground truth: not evaluated
+// Car, N_gt 3, score order d5 d1 d2 d3 d4 d6: TP 1 2 2 3 3 3,
+//   rec 1/3 2/3 2/3 1 1 1, prec 1 1 2/3 3/4 3/5 1/2; envelope at the recall
+//   steps: 1, 1, 3/4 -> AP = (1 + 1 + 3/4) / 3 = 11/12.
+//   Correct view where only d1 is right (AVP4, AVP8, AVP24: 20 and 10 in one
+//   bin; d3's 250 and 200 never; ARP: 10 < 30, 50 not): views 0 1 1 1 1 1,
+//   acc 0 1/2 1/3 1/4 1/5 1/6, envelope at the steps 1/2, 1/2, 1/4 ->
+//   (1/2 + 1/2 + 1/4) / 3 = 5/12. AVP16 (width 22.5): 10 in bin 0, 20 in
+//   bin 1 -> no correct view, 0.
+//   MedErr: A -> d1 (IoU 1; d2 IoU 0) 10; C -> d4 (IoU 1 > d3's .82) 0;
+//   median 5; no box without detection.
+// Chair, N_gt 2: d7 only, rec 1/2 prec 1: AP = every AVP = 1/2, ARP 0;
+//   MedErr: F -> d7 40; G has no chair detection: no det. 1.
+// Means over car and chair: AP 17/24, AVP4 = AVP8 = AVP24 11/24, AVP16 1/4,
+//   ARP 5/24, MedErr 22.5.
+class EvalDetectionsCliTest : public testing::Test {
+ protected:
+  void SetUp() override {
+    using posereg::test_util::DetectionObject;
+    using posereg::test_util::WriteDetectionRecord;
+    dataset_ = (dir_.path() + "/ds");
+    const auto a = DetectionObject("car", {1, 1, 100, 100}, 10);
+    const auto b = DetectionObject("car", {201, 1, 300, 100}, 100, 0, 0,
+                                   /*difficult=*/true);
+    const auto f = DetectionObject("chair", {101, 101, 150, 150}, 45);
+    auto without_view = [](posereg::data::Object o) {
+      o.viewpoint.reset();
+      return o;
+    };
+    WriteDetectionRecord(dataset_, "car", "v1", {a, b, without_view(f)});
+    WriteDetectionRecord(dataset_, "chair", "v1",
+                         {without_view(a), without_view(b), f});
+    WriteDetectionRecord(dataset_, "car", "v2",
+                         {DetectionObject("car", {1, 1, 100, 100}, 200, 10)});
+    WriteDetectionRecord(dataset_, "chair", "v2",
+                         {DetectionObject("chair", {1, 1, 50, 50}, 90)});
+    WriteDetectionRecord(
+        dataset_, "car", "v3",
+        {DetectionObject("car", {50, 50, 149, 149}, 0, 0, 0, false,
+                         /*has_viewpoint=*/false)});
+    WriteDetectionRecord(dataset_, "car", "t1",
+                         {DetectionObject("car", {1, 1, 100, 100}, 0)});
+    posereg::test_util::WriteDetectionSplit(dataset_, "val",
+                                            {"v1", "v2", "v3"});
+    posereg::test_util::WriteDetectionSplit(dataset_, "train", {"t1"});
+  }
+
+  std::string Write(const std::string& name, const std::string& contents) {
+    const std::string path = dir_.path() + "/" + name;
+    std::ofstream(path) << contents;
+    return path;
+  }
+
+  std::string Out() const { return dir_.path() + "/out"; }
+  std::string Common() const {
+    return " --dataset=" + dataset_ + " --split=pascal_val --out=" + Out();
+  }
+
+  static constexpr const char* kHeader =
+      "image,class,score,x1,y1,x2,y2,azimuth,elevation,theta\n";
+  static constexpr const char* kDetections =
+      "Images/car_pascal/v1.jpg,car,0.9,1,1,100,100,20,0,0\n"
+      "Images/car_pascal/v1.jpg,car,0.8,201,1,300,100,100,0,0\n"
+      "v2.jpg,car,0.7,11,1,110,100,250,10,0\n"
+      "v2.jpg,car,0.6,1,1,100,100,200,10,0\n"
+      "v3,car,0.95,50,50,149,149,0,0,0\n"
+      "v3,car,0.5,300,250,350,290,0,0,0\n"
+      "Images/chair_pascal/v1.jpg,chair,0.4,101,101,150,150,45,0,40\n"
+      "v1,bus,0.3,1,1,10,10,0,0,0\n";
+
+  // Runs with a bad setup and checks the failure contract; returns the line.
+  std::string ExpectFailure(const std::string& arguments) {
+    const Result r = RunPosereg(arguments);
+    EXPECT_EQ(r.exit_code, 1) << r.output;
+    EXPECT_THAT(r.output, testing::StartsWith("posereg: eval: "));
+    EXPECT_EQ(std::count(r.output.begin(), r.output.end(), '\n'), 1)
+        << r.output;
+    EXPECT_FALSE(std::filesystem::exists(Out())) << arguments;
+    return r.output;
+  }
+
+  const posereg::test_util::ScopedTempDir dir_{"posereg_eval_detections"};
+  std::string dataset_;
+};
+
+TEST_F(EvalDetectionsCliTest, HandWorkedMetricsEndToEnd) {
+  const std::string dets =
+      Write("hand.csv", std::string(kHeader) + kDetections);
+  const Result r = RunPosereg("--detections=" + dets + Common());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr("ground truth: 6 objects in 3 images of "
+                                  "split pascal_val (1 difficult"));
+  EXPECT_THAT(r.output, HasSubstr("1 without a viewpoint"));
+  for (const char* name : {"results.md", "results.csv", "results.json"}) {
+    EXPECT_TRUE(std::filesystem::exists(Out() + "/" + name)) << name;
+  }
+  const nlohmann::json j = ReadJson(Out() + "/results.json");
+  ASSERT_EQ(j["runs"].size(), 1u);
+  const nlohmann::json& run = j["runs"][0];
+  EXPECT_EQ(run["name"], "hand");
+  const nlohmann::json& car = run["per_category"]["car"];
+  const nlohmann::json& chair = run["per_category"]["chair"];
+  auto num = [](const nlohmann::json& v) { return v.get<double>(); };
+  EXPECT_EQ(car["num_ground_truth"], 3);
+  EXPECT_EQ(car["num_difficult"], 1);
+  EXPECT_EQ(car["num_without_viewpoint"], 1);
+  EXPECT_EQ(car["num_detections"], 6);
+  EXPECT_EQ(car["num_true_positives"], 3);
+  EXPECT_NEAR(num(car["ap"]), 11.0 / 12, 1e-12);
+  EXPECT_NEAR(num(car["avp4"]), 5.0 / 12, 1e-12);
+  EXPECT_NEAR(num(car["avp8"]), 5.0 / 12, 1e-12);
+  EXPECT_NEAR(num(car["avp16"]), 0.0, 1e-12);
+  EXPECT_NEAR(num(car["avp24"]), 5.0 / 12, 1e-12);
+  EXPECT_NEAR(num(car["arp_pi6"]), 5.0 / 12, 1e-12);
+  EXPECT_NEAR(num(car["med_err_deg"]), 5.0, 1e-9);
+  EXPECT_EQ(car["num_errors"], 2);
+  EXPECT_EQ(car["num_no_detection"], 0);
+  EXPECT_EQ(chair["num_ground_truth"], 2);
+  EXPECT_NEAR(num(chair["ap"]), 0.5, 1e-12);
+  for (const char* k : {"avp4", "avp8", "avp16", "avp24"}) {
+    EXPECT_NEAR(num(chair[k]), 0.5, 1e-12) << k;
+  }
+  EXPECT_NEAR(num(chair["arp_pi6"]), 0.0, 1e-12);
+  EXPECT_NEAR(num(chair["med_err_deg"]), 40.0, 1e-9);
+  EXPECT_EQ(chair["num_no_detection"], 1);
+  EXPECT_TRUE(run["per_category"]["bus"].is_null());
+  EXPECT_EQ(run["num_unevaluated_detections"], 1);
+  EXPECT_EQ(run["num_ground_truth"], 5);
+  EXPECT_EQ(run["num_detections"], 7);
+  EXPECT_EQ(run["num_no_detection"], 1);
+  EXPECT_NEAR(num(run["mean_ap"]), 17.0 / 24, 1e-12);
+  EXPECT_NEAR(num(run["mean_avp4"]), 11.0 / 24, 1e-12);
+  EXPECT_NEAR(num(run["mean_avp16"]), 0.25, 1e-12);
+  EXPECT_NEAR(num(run["mean_arp_pi6"]), 5.0 / 24, 1e-12);
+  EXPECT_NEAR(num(run["mean_med_err_deg"]), 22.5, 1e-9);
+  // The printed tables (percent; MedErr in degrees with the no-det. total).
+  EXPECT_THAT(r.output, HasSubstr("| hand | - | - | - | - | - | 91.7 | 50.0 "
+                                  "| - | - | - | - | - | 70.8* |"));
+  EXPECT_THAT(r.output, HasSubstr("| hand | - | - | - | - | - | 0.0 | 50.0 | "
+                                  "- | - | - | - | - | 25.0* |"));
+  EXPECT_THAT(r.output, HasSubstr("| hand | - | - | - | - | - | 5.0 | 40.0 | "
+                                  "- | - | - | - | - | 22.5* | 1 |"));
+  EXPECT_THAT(r.output, HasSubstr("1 detections of classes without ground "
+                                  "truth in the split are not evaluated"));
+  EXPECT_THAT(r.output, HasSubstr("Wrote " + Out() +
+                                  "/{results.md,results.csv,results.json}"));
+  const auto rows = ReadCsvRows(Out() + "/results.csv");
+  ASSERT_GE(rows.size(), 2u);
+  EXPECT_EQ(rows[1][0], "AP");
+  EXPECT_EQ(rows[1][7], "0.916667");  // car
+}
+
+TEST_F(EvalDetectionsCliTest, TwoRunsAndIgnoredColumns) {
+  const std::string one = Write("one.csv", std::string(kHeader) + kDetections);
+  // The same detections with the matrix columns and an extra column; the
+  // chair found with theta 0 this time (ARP 1/2 for chairs).
+  std::string text =
+      "image,class,score,x1,y1,x2,y2,azimuth,elevation,theta,r11,note\n";
+  std::istringstream in(kDetections);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.find(",chair,") != std::string::npos) {
+      line = line.substr(0, line.size() - 2) + "0";
+    }
+    text += line + ",0.5,x\n";
+  }
+  const std::string two = Write("two.csv", text);
+  const Result r = RunPosereg("--detections=" + one + "," + two +
+                              " --names=first,second" + Common());
+  ASSERT_EQ(r.exit_code, 0) << r.output;
+  EXPECT_THAT(r.output, HasSubstr(two + ": ignoring columns note"));
+  const nlohmann::json j = ReadJson(Out() + "/results.json");
+  ASSERT_EQ(j["runs"].size(), 2u);
+  EXPECT_EQ(j["runs"][1]["name"], "second");
+  EXPECT_NEAR(j["runs"][0]["per_category"]["chair"]["arp_pi6"].get<double>(),
+              0.0, 1e-12);
+  EXPECT_NEAR(j["runs"][1]["per_category"]["chair"]["arp_pi6"].get<double>(),
+              0.5, 1e-12);
+  EXPECT_NEAR(
+      j["runs"][1]["per_category"]["chair"]["med_err_deg"].get<double>(), 0.0,
+      1e-9);
+  EXPECT_THAT(r.output, HasSubstr("| first |"));
+  EXPECT_THAT(r.output, HasSubstr("| second |"));
+}
+
+TEST_F(EvalDetectionsCliTest, BadInputGivesOneLine) {
+  const std::string good =
+      Write("good.csv", std::string(kHeader) + kDetections);
+  const std::string heads = Write("h.h5", "");
+  EXPECT_THAT(
+      ExpectFailure("--detections=" + good + " --heads=" + heads + Common()),
+      HasSubstr("--detections is a mode of its own"));
+  EXPECT_THAT(ExpectFailure("--detections=" + good + " --predictions=" + good +
+                            Common()),
+              HasSubstr("--detections is a mode of its own"));
+  EXPECT_THAT(ExpectFailure("--detections=" + good + Common() + " --tta=flip"),
+              HasSubstr("do not apply to --detections"));
+  EXPECT_THAT(ExpectFailure("--detections=" + good + " --dataset=" + dataset_ +
+                            " --out=" + Out()),
+              HasSubstr("--detections needs --split"));
+  EXPECT_THAT(ExpectFailure("--predictions=" + good +
+                            " --ground_truth=" + good + Common()),
+              HasSubstr("--dataset and --split belong to --detections"));
+  EXPECT_THAT(ExpectFailure("--detections=" + good + " --dataset=" + dataset_ +
+                            " --split=pascal_test --out=" + Out()),
+              HasSubstr("--split: unknown split 'pascal_test'"));
+  EXPECT_THAT(
+      ExpectFailure("--detections=" + good + " --dataset=" + dir_.path() +
+                    "/nope --split=pascal_val --out=" + Out()),
+      HasSubstr("nope' does not exist"));
+  const std::string train = Write(
+      "train.csv", std::string(kHeader) + kDetections +
+                       "Images/car_pascal/t1.jpg,car,1,1,1,100,100,0,0,0\n");
+  EXPECT_THAT(ExpectFailure("--detections=" + train + Common()),
+              HasSubstr(train + ":10: field 'image': "
+                                "'Images/car_pascal/t1.jpg' (image id 't1') "
+                                "is not an image of split pascal_val"));
+  const std::string truck =
+      Write("truck.csv", std::string(kHeader) + "v1,truck,1,1,1,2,2,0,0,0\n");
+  EXPECT_THAT(ExpectFailure("--detections=" + truck + Common()),
+              HasSubstr(truck + ":2: field 'class': unknown class 'truck'"));
+  const std::string boxes =
+      Write("boxes.csv", "image,class,score,x1,y1,x2,y2\nv1,car,1,1,1,2,2\n");
+  EXPECT_THAT(ExpectFailure("--detections=" + boxes + Common()),
+              HasSubstr(boxes + ":1: field 'azimuth': missing column"));
+  const std::string score =
+      Write("score.csv", std::string(kHeader) + "v1,car,high,1,1,2,2,0,0,0\n");
+  EXPECT_THAT(ExpectFailure("--detections=" + score + Common()),
+              HasSubstr(score + ":2: field 'score': 'high' is not a number"));
+  EXPECT_THAT(ExpectFailure("--detections=" + good + "," + good + Common()),
+              HasSubstr("run name 'good' appears twice"));
 }
 
 }  // namespace

@@ -9,7 +9,10 @@
 // - --cache applies the cache's crop settings (and flags do the same);
 // - --draw puts the axes where the printed rotation says, and the CAD
 //   wireframe inside the box;
-// - bad input: one line naming the problem, exit status 1.
+// - bad input: one line naming the problem, exit status 1;
+// - --detections: every row's pose equals single-object predict on the same
+//   image and box (with and without --tta=flip), in the file's order, a box
+//   partly outside cropped as single predict crops it; its bad input.
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <sys/wait.h>
@@ -30,6 +33,7 @@
 #include "network/model_file.h"
 #include "network/network.h"
 #include "src/data/dataset.h"
+#include "src/eval/detections_csv.h"
 #include "src/features/feature_cache.h"
 #include "src/so3/distance.h"
 #include "src/so3/pascal3d_camera.h"
@@ -37,6 +41,7 @@
 #include "src/train/flip_tta.h"
 #include "src/train/head_fitter.h"
 #include "src/util/atomic_file.h"
+#include "src/util/csv.h"
 #include "tests/cli_test_util.h"
 #include "tests/fixtures/cache_keys.h"
 #include "tests/fixtures/random_model.h"
@@ -481,6 +486,174 @@ TEST_F(PredictCliTest, BadInputGivesOneClearError) {
     EXPECT_EQ(out.rfind("posereg: predict: ", 0), 0u) << out;
   }
   EXPECT_FALSE(fs::exists(Dir("x.png")));
+}
+
+// The rows of a posed-detections file with their r11..r33.
+struct PosedRow {
+  std::vector<std::string> fields;  // as written
+  Eigen::Matrix3d rotation;
+};
+std::vector<PosedRow> ReadPosedRows(const std::string& path) {
+  std::ifstream in(path);
+  std::string line, error;
+  std::vector<PosedRow> rows;
+  std::getline(in, line);
+  EXPECT_EQ(line,
+            "image,class,score,x1,y1,x2,y2,azimuth,elevation,theta,r11,r12,"
+            "r13,r21,r22,r23,r31,r32,r33");
+  while (std::getline(in, line)) {
+    PosedRow row;
+    EXPECT_TRUE(util::SplitCsvRecord(line, &row.fields, &error)) << error;
+    EXPECT_EQ(row.fields.size(), 19u) << line;
+    if (row.fields.size() != 19u) continue;
+    for (int k = 0; k < 9; ++k) {
+      row.rotation(k / 3, k % 3) = std::stod(row.fields[10 + k]);
+    }
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+TEST_F(PredictCliTest, DetectionsEqualSingleObjectPredict) {
+  const auto objects = Objects();
+  ASSERT_EQ(objects.size(), 4u);
+  // One row per object, a box of the first object reaching out of the
+  // image (x1 < 1), a second, smaller box of the second object; rows of one
+  // image apart in the file (the output keeps the file's order).
+  struct Box {
+    const data::ObjectSample* object;
+    std::array<double, 4> box;
+    double score;
+  };
+  std::vector<Box> boxes;
+  double score = 0.9;
+  for (const auto& [id, object] : objects) {
+    boxes.push_back({&object, object.bbox, score});
+    score -= 0.1;
+  }
+  const auto& first = *boxes[0].object;
+  const auto& second = *boxes[1].object;
+  boxes.push_back(
+      {&first, {-7.5, first.bbox[1], first.bbox[2] - 3, first.bbox[3]}, 0.25});
+  boxes.push_back({&second,
+                   {second.bbox[0] + 4, second.bbox[1] + 2.5,
+                    second.bbox[2] - 4, second.bbox[3] - 1},
+                   0.125});
+  std::swap(boxes[1], boxes[4]);
+  const std::string root = Dir("ds") + "/";
+  std::ostringstream csv;
+  csv.precision(17);
+  csv << "image,class,score,x1,y1,x2,y2\n";
+  for (const Box& b : boxes) {
+    ASSERT_EQ(b.object->image_path.rfind(root, 0), 0u);
+    csv << b.object->image_path.substr(root.size()) << ","
+        << data::Pascal3dClasses()[b.object->class_id] << "," << b.score;
+    for (double v : b.box) csv << "," << v;
+    csv << "\n";
+  }
+  const std::string dets = Dir("dets.csv");
+  std::ofstream(dets) << csv.str();
+
+  for (const std::string tta : {"", " --tta=flip"}) {
+    const std::string out = Dir("posed.csv");
+    std::string output;
+    ASSERT_EQ(
+        RunCommand("predict --model=" + Dir("model.h5") +
+                       " --heads=" + Dir("heads.h5") + " --detections=" + dets +
+                       " --image_dir=" + Dir("ds") + " --out=" + out + tta,
+                   &output),
+        0)
+        << output;
+    EXPECT_THAT(output, HasSubstr("predict: 6 detections in 4 images"));
+    EXPECT_THAT(output, HasSubstr("1 boxes reach outside their image"));
+    const std::vector<PosedRow> rows = ReadPosedRows(out);
+    ASSERT_EQ(rows.size(), boxes.size());
+    double spread = 0;
+    for (size_t i = 0; i < rows.size(); ++i) {
+      const Box& b = boxes[i];
+      EXPECT_EQ(rows[i].fields[0], b.object->image_path.substr(root.size()));
+      EXPECT_EQ(std::stod(rows[i].fields[2]), b.score);
+      EXPECT_EQ(std::stod(rows[i].fields[3]), b.box[0]);
+      data::ObjectSample object = *b.object;
+      object.bbox = b.box;
+      const nlohmann::json single = PredictJson(PredictArgs(object) + tta);
+      const Eigen::Matrix3d R = MatrixFromJson(single["rotation"]);
+      EXPECT_LT(MaxAbsDifference(rows[i].rotation, R), 1e-9) << i << tta;
+      EXPECT_NEAR(std::stod(rows[i].fields[7]), single["azimuth"].get<double>(),
+                  1e-8);
+      EXPECT_NEAR(std::stod(rows[i].fields[8]),
+                  single["elevation"].get<double>(), 1e-8);
+      EXPECT_NEAR(std::stod(rows[i].fields[9]), single["theta"].get<double>(),
+                  1e-8);
+      spread = std::max(spread, so3::RadToDeg(so3::GeodesicDistance(
+                                    rows[i].rotation, rows[0].rotation)));
+    }
+    // Different boxes get clearly different poses: the rows are not one
+    // pose copied.
+    EXPECT_GT(spread, 2.0) << tta;
+    // eval --detections reads the file.
+    std::vector<eval::DetectionRow> read;
+    std::string error;
+    EXPECT_TRUE(eval::ReadDetectionsCsv(out, eval::DetectionCsvKind::kPosed,
+                                        &read, &error))
+        << error;
+  }
+}
+
+TEST_F(PredictCliTest, DetectionsBadInputGivesOneClearError) {
+  const data::ObjectSample object = Objects().begin()->second;
+  const std::string root = Dir("ds") + "/";
+  const std::string image = object.image_path.substr(root.size());
+  const std::string cls = data::Pascal3dClasses()[object.class_id];
+  const std::string header = "image,class,score,x1,y1,x2,y2\n";
+  const std::string good = image + "," + cls + ",1,10,10,50,50\n";
+  auto write = [&](const std::string& name, const std::string& text) {
+    std::ofstream(Dir(name)) << text;
+    return Dir(name);
+  };
+  const std::string common = "predict --model=" + Dir("model.h5") +
+                             " --heads=" + Dir("heads.h5") +
+                             " --image_dir=" + Dir("ds") +
+                             " --out=" + Dir("never.csv") + " --detections=";
+  struct Case {
+    std::string args;
+    std::string message;
+  };
+  const std::vector<Case> cases = {
+      {common +
+           write("missing.csv", header + good + "nope.png,car,1,1,1,5,5\n"),
+       "missing.csv:3: field 'image': " + root +
+           "nope.png: image file not found"},
+      {common + write("bus.csv", header + image + ",bus,1,1,1,5,5\n"),
+       "bus.csv:2: field 'class': " + Dir("heads.h5") +
+           ": the heads file has no head for class 'bus'"},
+      {common + write("outside.csv",
+                      header + good + image + "," + cls + ",1,500,1,600,50\n"),
+       "outside.csv:3: field 'x1': "},
+      {common + write("truck.csv", header + image + ",truck,1,1,1,5,5\n"),
+       "truck.csv:2: field 'class': unknown class 'truck'"},
+      {common + write("good.csv", header + good) +
+           " --image=" + object.image_path,
+       "does not take --image, --box or --class"},
+      {common + Dir("good.csv") + " --json", "not for --detections"},
+      {"predict --model=" + Dir("model.h5") + " --heads=" + Dir("heads.h5") +
+           " --detections=" + Dir("good.csv"),
+       "--detections needs --out"},
+      {"predict --model=" + Dir("model.h5") + " --heads=" + Dir("heads.h5") +
+           " --out=" + Dir("never.csv") + " --image=" + object.image_path +
+           " " + BoxFlag(object.bbox) + " --class=" + cls,
+       "--out and --image_dir belong to --detections"},
+  };
+  for (const Case& c : cases) {
+    std::string out;
+    EXPECT_EQ(RunCommand(c.args, &out), 1) << c.args << "\n" << out;
+    EXPECT_THAT(out, HasSubstr(c.message)) << c.args;
+    EXPECT_EQ(std::count(out.begin(), out.end(), '\n'), 1)
+        << "one line expected:\n"
+        << out;
+    EXPECT_EQ(out.rfind("posereg: predict: ", 0), 0u) << out;
+  }
+  EXPECT_FALSE(fs::exists(Dir("never.csv")));
 }
 
 }  // namespace
