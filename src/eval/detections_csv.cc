@@ -3,7 +3,6 @@
 #include <glog/logging.h>
 
 #include <algorithm>
-#include <cctype>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -21,21 +20,6 @@ constexpr const char* kBoxColumns[] = {"image", "class", "score", "x1",
 constexpr const char* kAngleColumns[] = {"azimuth", "elevation", "theta"};
 constexpr const char* kMatrixColumns[] = {"r11", "r12", "r13", "r21", "r22",
                                           "r23", "r31", "r32", "r33"};
-
-std::string Trim(const std::string& s) {
-  size_t begin = 0, end = s.size();
-  while (begin < end && std::isspace(static_cast<unsigned char>(s[begin])))
-    ++begin;
-  while (end > begin && std::isspace(static_cast<unsigned char>(s[end - 1])))
-    --end;
-  return s.substr(begin, end - begin);
-}
-
-std::string Lower(std::string s) {
-  for (char& c : s)
-    c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
 
 std::string ClassList() {
   std::string list;
@@ -56,12 +40,25 @@ class DetectionsReader {
     if (!in) return Fail(0, "", "cannot open the file", error);
     std::stringstream buffer;
     buffer << in.rdbuf();
-    text_ = buffer.str();
-    if (text_.rfind("\xEF\xBB\xBF", 0) == 0) pos_ = 3;  // UTF-8 BOM
+    util::CsvRecordReader records(buffer.str());
     std::vector<std::string> fields;
-    int line = 0;
     bool have_header = false;
-    while (NextRecord(&fields, &line, error)) {
+    using Status = util::CsvRecordReader::Status;
+    for (;;) {
+      const Status status = records.Next(&fields);
+      const int line = records.line();
+      if (status == Status::kEnd) break;
+      if (status == Status::kUnterminated) {
+        return Fail(line, "",
+                    "a double quote opened on this line is never closed (a "
+                    "quoted field ends at the next single '\"'; a quote "
+                    "inside it is written '\"\"')",
+                    error);
+      }
+      if (status == Status::kMalformed) {
+        return Fail(line, "", "malformed quoted field: " + records.problem(),
+                    error);
+      }
       if (!have_header) {
         if (!ParseHeader(fields, line, error)) return false;
         have_header = true;
@@ -71,7 +68,6 @@ class DetectionsReader {
       if (!ParseRow(fields, line, &row, error)) return false;
       rows->push_back(std::move(row));
     }
-    if (!error->empty()) return false;
     if (!have_header) {
       return Fail(0, "",
                   std::string("empty file: expected a header line '") +
@@ -99,52 +95,6 @@ class DetectionsReader {
     return false;
   }
 
-  // One physical line without its "\n" and a "\r" before it.
-  bool NextLine(std::string* line) {
-    if (pos_ >= text_.size()) return false;
-    size_t end = text_.find('\n', pos_);
-    if (end == std::string::npos) end = text_.size();
-    *line = text_.substr(pos_, end - pos_);
-    if (!line->empty() && line->back() == '\r') line->pop_back();
-    pos_ = end + 1;
-    ++line_;
-    return true;
-  }
-
-  // The next non-blank record, split and trimmed; *line is its first
-  // physical line. Physical lines are joined while a quoted field is open
-  // (an odd number of double quotes so far: inside quotes every literal
-  // quote is doubled). False at the end, or with *error set.
-  bool NextRecord(std::vector<std::string>* fields, int* line,
-                  std::string* error) {
-    error->clear();
-    std::string record;
-    while (NextLine(&record)) {
-      *line = line_;
-      while (std::count(record.begin(), record.end(), '"') % 2 == 1) {
-        std::string more;
-        if (!NextLine(&more)) {
-          Fail(*line, "",
-               "a double quote opened on this line is never closed (a "
-               "quoted field ends at the next single '\"'; a quote inside "
-               "it is written '\"\"')",
-               error);
-          return false;
-        }
-        record += "\n" + more;
-      }
-      if (Trim(record).empty()) continue;
-      std::string problem;
-      if (!util::SplitCsvRecord(record, fields, &problem)) {
-        Fail(*line, "", "malformed quoted field: " + problem, error);
-        return false;
-      }
-      for (std::string& field : *fields) field = Trim(field);
-      return true;
-    }
-    return false;
-  }
-
   bool ParseHeader(const std::vector<std::string>& fields, int line,
                    std::string* error) {
     header_ = fields;
@@ -156,7 +106,7 @@ class DetectionsReader {
     }
     std::map<std::string, int> column_of;
     for (size_t i = 0; i < fields.size(); ++i) {
-      const std::string name = Lower(fields[i]);
+      const std::string name = util::ToLower(fields[i]);
       const bool known = std::any_of(wanted.begin(), wanted.end(),
                                      [&](const char* w) { return name == w; });
       if (!known) {
@@ -257,9 +207,6 @@ class DetectionsReader {
 
   std::string path_;
   DetectionCsvKind kind_;
-  std::string text_;
-  size_t pos_ = 0;
-  int line_ = 0;
   std::vector<std::string> header_;
   std::vector<int> columns_;  // wanted column -> index into the record
   std::vector<std::string> ignored_;

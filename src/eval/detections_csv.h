@@ -8,7 +8,7 @@
 //
 // A header is required; columns are found by name (case-insensitive,
 // blanks trimmed) in any order, and other columns are ignored (listed in
-// DetectionCsvInfo). Records are RFC 4180 (util::SplitCsvRecord; a quoted
+// DetectionCsvInfo). Records are RFC 4180 (util::CsvRecordReader; a quoted
 // field may hold commas, "" and line breaks, a record is reported at its
 // first line). Boxes are PASCAL [x1 y1 x2 y2], one-based inclusive pixels
 // (non-integer allowed, x2 >= x1, y2 >= y1); angles are degrees

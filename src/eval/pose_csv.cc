@@ -3,7 +3,6 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <array>
-#include <cctype>
 #include <cerrno>
 #include <cmath>
 #include <cstdlib>
@@ -71,21 +70,6 @@ constexpr std::array<Alias, 25> kAliases = {{
 constexpr std::array<const char*, 4> kIdPartColumns = {
     "voc_image_id", "image_id", "object_index", "object_id"};
 
-std::string Trim(const std::string& s) {
-  size_t begin = 0, end = s.size();
-  while (begin < end && std::isspace(static_cast<unsigned char>(s[begin])))
-    ++begin;
-  while (end > begin && std::isspace(static_cast<unsigned char>(s[end - 1])))
-    --end;
-  return s.substr(begin, end - begin);
-}
-
-std::string Lower(std::string s) {
-  for (char& c : s)
-    c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return s;
-}
-
 std::string Join(const std::vector<std::string>& items, const char* sep) {
   std::string out;
   for (size_t i = 0; i < items.size(); ++i) {
@@ -111,92 +95,6 @@ const Alias* FindAlias(const std::string& lower_name) {
   return nullptr;
 }
 
-// Records of an RFC 4180 text, each split by util::SplitCsvRecord. A quoted
-// field may hold line breaks: physical lines are joined (with "\n") while
-// the record holds an odd number of double quotes, i.e. while a quoted field
-// is open (inside quotes every literal quote is doubled, so the count is
-// even exactly when no field is open).
-class CsvRecords {
- public:
-  explicit CsvRecords(std::string text) : text_(std::move(text)) {
-    if (text_.rfind("\xEF\xBB\xBF", 0) == 0) pos_ = 3;  // UTF-8 BOM
-  }
-
-  // Where an open quote that is never closed starts.
-  struct OpenQuote {
-    int line = 0;   // physical line of the quote
-    int field = 0;  // zero-based field index in the record
-  };
-
-  enum class Status { kRecord, kEnd, kUnterminated, kMalformed };
-
-  // The next record that is not blank: its fields (trimmed) and first line.
-  // kUnterminated fills *open; kMalformed sets *problem
-  // (util::SplitCsvRecord's words).
-  Status Next(std::vector<std::string>* fields, int* first_line,
-              OpenQuote* open, std::string* problem) {
-    std::string record;
-    while (NextLine(&record)) {
-      *first_line = line_;
-      while (QuoteCount(record) % 2 == 1) {
-        std::string more;
-        if (!NextLine(&more)) {
-          *open = FindOpenQuote(record, *first_line);
-          return Status::kUnterminated;
-        }
-        record += "\n" + more;
-      }
-      if (Trim(record).empty()) continue;
-      if (!util::SplitCsvRecord(record, fields, problem)) {
-        return Status::kMalformed;
-      }
-      for (std::string& field : *fields) field = Trim(field);
-      return Status::kRecord;
-    }
-    return Status::kEnd;
-  }
-
- private:
-  // One physical line without its "\n" and a "\r" before it.
-  bool NextLine(std::string* line) {
-    if (pos_ >= text_.size()) return false;
-    size_t end = text_.find('\n', pos_);
-    if (end == std::string::npos) end = text_.size();
-    *line = text_.substr(pos_, end - pos_);
-    if (!line->empty() && line->back() == '\r') line->pop_back();
-    pos_ = end + 1;
-    ++line_;
-    return true;
-  }
-
-  static size_t QuoteCount(const std::string& s) {
-    return static_cast<size_t>(std::count(s.begin(), s.end(), '"'));
-  }
-
-  // The quote that opened the field still open at the end of `record`:
-  // quotes toggle inside/outside, commas outside separate fields.
-  static OpenQuote FindOpenQuote(const std::string& record, int first_line) {
-    bool inside = false;
-    int line = first_line, field = 0;
-    OpenQuote open{first_line, 0};
-    for (char c : record) {
-      if (c == '"') {
-        inside = !inside;
-        if (inside) open = {line, field};
-      } else if (c == ',' && !inside) {
-        ++field;
-      } else if (c == '\n') {
-        ++line;
-      }
-    }
-    return open;
-  }
-
-  std::string text_;
-  size_t pos_ = 0;
-  int line_ = 0;
-};
-
 // One parsed data row, before it becomes a prediction or a ground truth.
 struct PoseRow {
   std::string sample_id;
@@ -210,7 +108,7 @@ class PoseCsvReader {
   PoseCsvReader(const std::string& path, const PoseCsvOptions& options)
       : path_(path), options_(options) {
     for (const std::string& name : options.id_columns) {
-      id_names_.push_back(Lower(Trim(name)));
+      id_names_.push_back(util::ToLower(util::Trim(name)));
     }
   }
 
@@ -219,18 +117,17 @@ class PoseCsvReader {
     if (!in) return Fail(0, "", "cannot open the file", error);
     std::stringstream text;
     text << in.rdbuf();
-    CsvRecords records(text.str());
+    util::CsvRecordReader records(text.str());
     std::vector<std::string> fields;
-    int line = 0;
     bool have_header = false;
     std::unordered_map<std::string, int> first_line_of_id;
+    using Status = util::CsvRecordReader::Status;
     for (;;) {
-      CsvRecords::OpenQuote open;
-      std::string problem;
-      const CsvRecords::Status status =
-          records.Next(&fields, &line, &open, &problem);
-      if (status == CsvRecords::Status::kEnd) break;
-      if (status == CsvRecords::Status::kUnterminated) {
+      const Status status = records.Next(&fields);
+      const int line = records.line();
+      if (status == Status::kEnd) break;
+      if (status == Status::kUnterminated) {
+        const util::CsvRecordReader::OpenQuote& open = records.open_quote();
         const std::string field =
             !have_header ? "column " + std::to_string(open.field + 1)
             : open.field < static_cast<int>(header_.size())
@@ -242,8 +139,9 @@ class PoseCsvReader {
                     "inside it is written '\"\"')",
                     error);
       }
-      if (status == CsvRecords::Status::kMalformed) {
-        return Fail(line, "", "malformed quoted field: " + problem, error);
+      if (status == Status::kMalformed) {
+        return Fail(line, "", "malformed quoted field: " + records.problem(),
+                    error);
       }
       if (!have_header) {
         if (!ParseHeader(fields, line, error)) return false;
@@ -324,7 +222,7 @@ class PoseCsvReader {
     std::map<std::string, int> column_of;
     std::vector<bool> known(fields.size(), false);
     for (size_t i = 0; i < fields.size(); ++i) {
-      const std::string name = Lower(fields[i]);
+      const std::string name = util::ToLower(fields[i]);
       const int column = static_cast<int>(i);
       if (!name.empty() && !column_of_name.emplace(name, column).second) {
         if (FindAlias(name) != nullptr ||
@@ -456,7 +354,7 @@ class PoseCsvReader {
     std::vector<std::string> parts;
     for (const std::string& name : fields) {
       if (std::find(kIdPartColumns.begin(), kIdPartColumns.end(),
-                    Lower(name)) != kIdPartColumns.end()) {
+                    util::ToLower(name)) != kIdPartColumns.end()) {
         parts.push_back(name);
       }
     }
@@ -482,7 +380,7 @@ class PoseCsvReader {
     std::optional<std::pair<AngleUnits, int>> stated;  // unit, column
     for (const char* name : kAngleColumns) {
       const int c = column_of.at(name);
-      const AngleUnits units = FindAlias(Lower(fields[c]))->units;
+      const AngleUnits units = FindAlias(util::ToLower(fields[c]))->units;
       if (units == AngleUnits::kUnspecified) continue;
       if (stated && stated->first != units) {
         return Fail(line, fields[c],

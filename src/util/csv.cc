@@ -1,8 +1,11 @@
 #include "src/util/csv.h"
 
+#include <algorithm>
+#include <cctype>
 #include <cstdarg>
 #include <cstdio>
 #include <stdexcept>
+#include <utility>
 
 #include "src/util/atomic_file.h"
 
@@ -15,6 +18,31 @@ void CheckFieldCount(size_t fields, size_t columns) {
                            " fields under a header of " +
                            std::to_string(columns) + " columns");
   }
+}
+
+size_t QuoteCount(const std::string& s) {
+  return static_cast<size_t>(std::count(s.begin(), s.end(), '"'));
+}
+
+// The quote that opened the field still open at the end of `record` (which
+// starts on `first_line`): quotes toggle inside/outside, commas outside
+// separate fields.
+CsvRecordReader::OpenQuote FindOpenQuote(const std::string& record,
+                                         int first_line) {
+  bool inside = false;
+  int line = first_line, field = 0;
+  CsvRecordReader::OpenQuote open{first_line, 0};
+  for (char c : record) {
+    if (c == '"') {
+      inside = !inside;
+      if (inside) open = {line, field};
+    } else if (c == ',' && !inside) {
+      ++field;
+    } else if (c == '\n') {
+      ++line;
+    }
+  }
+  return open;
 }
 
 }  // namespace
@@ -81,6 +109,58 @@ bool SplitCsvRecord(const std::string& line, std::vector<std::string>* fields,
     if (i >= end) return true;
     ++i;  // the comma; a comma at the end leaves one more, empty, field
   }
+}
+
+CsvRecordReader::CsvRecordReader(std::string text) : text_(std::move(text)) {
+  if (text_.rfind("\xEF\xBB\xBF", 0) == 0) pos_ = 3;  // UTF-8 BOM
+}
+
+CsvRecordReader::Status CsvRecordReader::Next(
+    std::vector<std::string>* fields) {
+  std::string record;
+  while (NextLine(&record)) {
+    first_line_ = line_;
+    while (QuoteCount(record) % 2 == 1) {
+      std::string more;
+      if (!NextLine(&more)) {
+        open_quote_ = FindOpenQuote(record, first_line_);
+        return Status::kUnterminated;
+      }
+      record += "\n" + more;
+    }
+    if (Trim(record).empty()) continue;
+    if (!SplitCsvRecord(record, fields, &problem_)) return Status::kMalformed;
+    for (std::string& field : *fields) field = Trim(field);
+    return Status::kRecord;
+  }
+  return Status::kEnd;
+}
+
+// One physical line without its "\n" and a "\r" before it.
+bool CsvRecordReader::NextLine(std::string* line) {
+  if (pos_ >= text_.size()) return false;
+  size_t end = text_.find('\n', pos_);
+  if (end == std::string::npos) end = text_.size();
+  *line = text_.substr(pos_, end - pos_);
+  if (!line->empty() && line->back() == '\r') line->pop_back();
+  pos_ = end + 1;
+  ++line_;
+  return true;
+}
+
+std::string Trim(const std::string& s) {
+  size_t begin = 0, end = s.size();
+  while (begin < end && std::isspace(static_cast<unsigned char>(s[begin])))
+    ++begin;
+  while (end > begin && std::isspace(static_cast<unsigned char>(s[end - 1])))
+    --end;
+  return s.substr(begin, end - begin);
+}
+
+std::string ToLower(std::string s) {
+  for (char& c : s)
+    c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return s;
 }
 
 CsvTable::CsvTable(const std::vector<std::string>& columns)

@@ -65,6 +65,108 @@ TEST(SplitCsvRecordTest, RefusesBrokenQuoting) {
   EXPECT_NE(error.find("after the closing quote"), std::string::npos) << error;
 }
 
+using Status = CsvRecordReader::Status;
+using Fields = std::vector<std::string>;
+
+TEST(CsvRecordReaderTest, AQuotedFieldSpansLinesAndTheRecordIsAtItsFirst) {
+  CsvRecordReader records("h1,h2\n1,\"two\nlines, \"\"quoted\"\"\"\n3,4");
+  Fields f;
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"h1", "h2"}));
+  EXPECT_EQ(records.line(), 1);
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"1", "two\nlines, \"quoted\""}));
+  EXPECT_EQ(records.line(), 2);
+  ASSERT_EQ(records.Next(&f), Status::kRecord);  // no "\n" at the end
+  EXPECT_EQ(f, (Fields{"3", "4"}));
+  EXPECT_EQ(records.line(), 4);
+  EXPECT_EQ(records.Next(&f), Status::kEnd);
+  EXPECT_EQ(records.Next(&f), Status::kEnd);
+}
+
+TEST(CsvRecordReaderTest, CrlfReadsAsLf) {
+  CsvRecordReader records("a,b\r\n\"x\r\ny\",2\r\nc,\r\n");
+  Fields f;
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"a", "b"}));
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"x\ny", "2"}));
+  EXPECT_EQ(records.line(), 2);
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"c", ""}));
+  EXPECT_EQ(records.line(), 4);
+  EXPECT_EQ(records.Next(&f), Status::kEnd);
+}
+
+TEST(CsvRecordReaderTest, DropsAUtf8ByteOrderMark) {
+  CsvRecordReader records("\xEF\xBB\xBFsample_id,class\nx,car\n");
+  Fields f;
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"sample_id", "class"}));
+  EXPECT_EQ(records.line(), 1);
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"x", "car"}));
+  EXPECT_EQ(records.line(), 2);
+}
+
+TEST(CsvRecordReaderTest, SkipsBlankRecordsAndTrimsFields) {
+  CsvRecordReader records("\n a , b\t\n\n   \n\t\r\n\" q \",,c \n\n");
+  Fields f;
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"a", "b"}));
+  EXPECT_EQ(records.line(), 2);
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  EXPECT_EQ(f, (Fields{"q", "", "c"}));  // inside quotes too
+  EXPECT_EQ(records.line(), 6);
+  EXPECT_EQ(records.Next(&f), Status::kEnd);
+  EXPECT_EQ(CsvRecordReader("").Next(&f), Status::kEnd);
+  EXPECT_EQ(CsvRecordReader("\xEF\xBB\xBF\r\n \n").Next(&f), Status::kEnd);
+}
+
+TEST(CsvRecordReaderTest, AnUnterminatedQuoteIsFoundWhereItOpens) {
+  // Line 3 opens a quoted field that line 4 closes; line 4's third field
+  // opens one that nothing closes.
+  CsvRecordReader records("h1,h2,h3\n1,2,3\n4,\"closed\nx\",\"open\nz\n");
+  Fields f;
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  ASSERT_EQ(records.Next(&f), Status::kUnterminated);
+  EXPECT_EQ(records.line(), 3);
+  EXPECT_EQ(records.open_quote().line, 4);
+  EXPECT_EQ(records.open_quote().field, 2);
+  EXPECT_EQ(records.Next(&f), Status::kEnd);
+
+  CsvRecordReader first("\"a,b\n");
+  ASSERT_EQ(first.Next(&f), Status::kUnterminated);
+  EXPECT_EQ(first.line(), 1);
+  EXPECT_EQ(first.open_quote().line, 1);
+  EXPECT_EQ(first.open_quote().field, 0);
+}
+
+TEST(CsvRecordReaderTest, AMalformedRecordGivesSplitCsvRecordsProblem) {
+  CsvRecordReader records("a,b\n\n\"x\"y,\"2\n\"\nc,d\n");
+  Fields f;
+  ASSERT_EQ(records.Next(&f), Status::kRecord);
+  ASSERT_EQ(records.Next(&f), Status::kMalformed);
+  EXPECT_EQ(records.line(), 3);
+  EXPECT_EQ(records.problem(), "text after the closing quote at column 3");
+  ASSERT_EQ(records.Next(&f), Status::kRecord);  // the next record
+  EXPECT_EQ(f, (Fields{"c", "d"}));
+  EXPECT_EQ(records.line(), 5);
+}
+
+TEST(TrimTest, DropsBlanksAtBothEnds) {
+  EXPECT_EQ(Trim(" \t a b \r\n"), "a b");
+  EXPECT_EQ(Trim("ab"), "ab");
+  EXPECT_EQ(Trim(" \t "), "");
+  EXPECT_EQ(Trim(""), "");
+}
+
+TEST(ToLowerTest, LowersAsciiOnly) {
+  EXPECT_EQ(ToLower("Azimuth_DEG 1"), "azimuth_deg 1");
+  EXPECT_EQ(ToLower("\xC3\x89t\xC3\xA9"), "\xC3\x89t\xC3\xA9");
+}
+
 TEST(CsvTableTest, HeaderThenRows) {
   CsvTable table({"solver", "status", "seconds"});
   table.AddRow({"adam", "ok", StrFormat("%.4f", 1.5)});
