@@ -243,6 +243,21 @@ std::string RowError(const eval::DetectionRow& row, const std::string& field,
          ": field '" + field + "': " + problem;
 }
 
+// The predictor of --model and --heads with the crop settings of --cache or
+// the crop flags, checked against --cache; nullptr with *error.
+std::unique_ptr<train::Predictor> MakePredictor(
+    const PredictCommandOptions& cmd, std::string* error) {
+  train::PredictorOptions options;
+  options.model = cmd.model;
+  options.heads = cmd.heads;
+  options.threads = Common().threads;
+  if (!ResolveCropOptions(cmd, &options.crop, error)) return nullptr;
+  std::unique_ptr<train::Predictor> predictor =
+      train::Predictor::Create(options, error);
+  if (!predictor || !CheckCacheAgainst(cmd, *predictor, error)) return nullptr;
+  return predictor;
+}
+
 // `posereg predict --detections=DETS.csv --out=PRED.csv`: every box through
 // Predictor::Predict, the single-object path. All that can be checked
 // without the network (the file, the images' existence) is checked before
@@ -268,17 +283,8 @@ int RunPredictDetections(const PredictCommandOptions& cmd) {
     }
   }
 
-  train::PredictorOptions options;
-  options.model = cmd.model;
-  options.heads = cmd.heads;
-  options.threads = Common().threads;
-  if (!ResolveCropOptions(cmd, &options.crop, &error))
-    return Fail("predict: " + error);
-  std::unique_ptr<train::Predictor> predictor =
-      train::Predictor::Create(options, &error);
+  std::unique_ptr<train::Predictor> predictor = MakePredictor(cmd, &error);
   if (!predictor) return Fail("predict: " + error);
-  if (!CheckCacheAgainst(cmd, *predictor, &error))
-    return Fail("predict: " + error);
   for (const eval::DetectionRow& row : rows) {
     const char* cls = data::Pascal3dClasses()[row.detection.class_id];
     if (predictor->HeadIndex(cls, &error) < 0) {
@@ -411,17 +417,8 @@ int RunPredict(int argc, char** argv) {
     have_cad = true;
   }
 
-  train::PredictorOptions options;
-  options.model = cmd.model;
-  options.heads = cmd.heads;
-  options.threads = Common().threads;
-  if (!ResolveCropOptions(cmd, &options.crop, &error))
-    return Fail("predict: " + error);
-  std::unique_ptr<train::Predictor> predictor =
-      train::Predictor::Create(options, &error);
+  std::unique_ptr<train::Predictor> predictor = MakePredictor(cmd, &error);
   if (!predictor) return Fail("predict: " + error);
-  if (!CheckCacheAgainst(cmd, *predictor, &error))
-    return Fail("predict: " + error);
   if (predictor->HeadIndex(cls, &error) < 0) {
     return Fail("predict: --class: " + cmd.heads + ": " + error);
   }
