@@ -203,7 +203,11 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
   fit_ceres.fit.representation = cost_functions::RotationParam::kBinDelta24;
   fit_ceres.fit.stage1_iterations = scale.stage1_iterations;
   fit_ceres.fit.stage2_iterations = scale.stage2_iterations;
-  fit_ceres.fit.log_every = 5;
+  // Validated every iteration (the best-iterate selection and the early
+  // stop see only logged iterations): over seeds 1-3 on session 13's caches
+  // bin + delta scored 8.96 +- 0.17 deg on validation against 9.07 +- 0.29
+  // when every 5th iteration was (docs/heads.md).
+  fit_ceres.fit.log_every = 1;
   fit_ceres.fit.seed = demo.seed;
   FitCommandOptions fit_adam;
   fit_adam.cache = fit_ceres.cache;
