@@ -16,13 +16,18 @@
 //               and a residual rotation per bin); each keeps the iterate with
 //               the best validation MedErr (imagenet_val) and stops early
 //   4. finetune the features and heads end to end on all training images
-//               (the fitted ones and the fine-tuning set), keeping the
-//               epoch with the best validation MedErr
-//   5. cache    the test set with the fine-tuned features
-//   6. eval     the paper-layout table: per-category mean rotation (a
+//               (the fitted ones and the fine-tuning set), from the Ceres
+//               heads, for a fixed number of epochs
+//   5. cache    the training, validation and test sets with the fine-tuned
+//               features
+//   6. fit      the Ceres heads again on the fine-tuned features (the
+//               end-to-end steps lose the precision of the full-batch solve;
+//               the features keep what they gained)
+//   7. eval     the paper-layout table: per-category mean rotation (a
 //               constant baseline), fitted heads (Ceres, Adam), fine-tuned
-//               (from the Ceres heads), fine-tuned with flip test-time
-//               augmentation
+//               (the fine-tuned features with their own heads or the
+//               re-fitted ones, whichever is better on validation), and
+//               fine-tuned with flip test-time augmentation
 // Every choice (iterations, the kept iterate and epoch) is made on the
 // validation split; the test set is used once, for the table.
 // Every step resumes: rerunning the demo after an interruption continues.
@@ -246,6 +251,16 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
   // (22.43 -> 22.32 after 3 epochs; at 1e-4: 23.1). docs/fitting.md.
   finetune.finetune.optimizer = "adam";
   finetune.finetune.learning_rate = 3e-5;
+  // The last epoch's features, whose heads are fitted again below: on
+  // session 13's demo data (bin + delta Ceres heads, validation MedErr
+  // 8.83), 3 epochs took the end-to-end heads to 9.34 while the Ceres heads
+  // re-fitted on the fine-tuned fc6 scored 8.43 (seed 1; docs/fitting.md).
+  finetune.finetune.keep_best = false;
+  FitCommandOptions refit = fit_ceres;
+  refit.cache = out + "/train_fc6_finetuned.h5";
+  refit.val_cache = out + "/val_fc6_finetuned.h5";
+  refit.out = out + "/finetuned/heads_refit.h5";
+  const std::string finetuned_model = out + "/finetuned/model.h5";
 
   std::vector<Step> steps = {
       {"render training images (real-like poses)",
@@ -284,10 +299,19 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
       {"fit the same heads with Adam, for comparison", fit_adam.ToArgs()},
       {"fine-tune features and heads end to end (Adam, small rate)",
        finetune.ToArgs()},
-      {"cache test features with the fine-tuned network",
-       cache("pascal_val", "vk", out + "/finetuned/model.h5",
-             AugmentMode::kFlip, "test_fc6_finetuned.h5")
+      {"cache training features with the fine-tuned network",
+       cache("imagenet_train+synthetic_train", "viewpoint", finetuned_model,
+             AugmentMode::kFlip, "train_fc6_finetuned.h5")
            .ToArgs()},
+      {"cache validation features with the fine-tuned network",
+       cache("imagenet_val", "viewpoint", finetuned_model, AugmentMode::kNone,
+             "val_fc6_finetuned.h5")
+           .ToArgs()},
+      {"cache test features with the fine-tuned network",
+       cache("pascal_val", "vk", finetuned_model, AugmentMode::kFlip,
+             "test_fc6_finetuned.h5")
+           .ToArgs()},
+      {"fit the Ceres heads again on the fine-tuned features", refit.ToArgs()},
   };
   for (Step& step : steps) {
     const std::vector<std::string> common = Common().ToArgs();
@@ -351,10 +375,25 @@ int EvaluateDemo(const std::string& out, const std::string& pose_list,
         train::CacheGroundTruth(test, out + "/test_fc6.h5"), pairs);
     const train::HeadSet fitted = train::LoadHeads(out + "/heads.h5");
     const train::HeadSet adam = train::LoadHeads(out + "/heads_adam.h5");
+    // The end-to-end fine-tuned heads, and the Ceres heads fitted again on
+    // the fine-tuned features (the "fine-tuned" row).
+    const std::string end_to_end_path = out + "/finetuned/heads.h5";
+    const std::string refit_path = out + "/finetuned/heads_refit.h5";
+    const train::HeadSet end_to_end = train::LoadHeads(end_to_end_path);
+    const train::HeadSet refit = train::LoadHeads(refit_path);
+    // The fine-tuned row's heads: whichever of the two scores the lower mean
+    // validation MedErr on the fine-tuned features, kept only if it beats the
+    // fitted heads on the shipped network by more than one bootstrap standard
+    // error of the paired difference (the one-standard-error rule of the
+    // fine-tuning's epochs); else the row is the fitted heads.
+    bool use_refit = true;
+    bool keep_finetuned = true;
     // The validation split, on which every choice was made, first.
     {
       const features::FeatureCache val =
           features::ReadFeatureCache(out + "/val_fc6.h5");
+      const features::FeatureCache val_ft =
+          features::ReadFeatureCache(out + "/val_fc6_finetuned.h5");
       const auto val_truth = train::CacheGroundTruth(val, out + "/val_fc6.h5");
       const std::vector<
           std::pair<std::string, std::vector<eval::PosePrediction>>>
@@ -368,6 +407,12 @@ int EvaluateDemo(const std::string& out, const std::string& pose_list,
               {"fc6 + adam heads",
                train::PredictCacheWithHeads(adam, out + "/heads_adam.h5", val,
                                             "validation")},
+              {"fine-tuned end to end (its own heads)",
+               train::PredictCacheWithHeads(end_to_end, end_to_end_path, val_ft,
+                                            "validation")},
+              {"fine-tuned, Ceres heads re-fitted",
+               train::PredictCacheWithHeads(refit, refit_path, val_ft,
+                                            "validation")},
           };
       std::vector<eval::NamedReport> val_reports;
       for (const auto& [name, predictions] : val_runs) {
@@ -378,23 +423,44 @@ int EvaluateDemo(const std::string& out, const std::string& pose_list,
       }
       if (!eval::WriteEvalResults(out + "/results_val", val_reports, &error))
         return Fail("demo: " + error);
+      const size_t fitted_row = 1, end_to_end_row = val_runs.size() - 2;
+      use_refit = val_reports[end_to_end_row + 1].report.mean_median_error_deg <
+                  val_reports[end_to_end_row].report.mean_median_error_deg;
+      const eval::PairedImprovement gain = eval::PairedMedianErrorImprovement(
+          eval::ErrorsByCategory(val_reports[fitted_row].report),
+          eval::ErrorsByCategory(
+              val_reports[end_to_end_row + (use_refit ? 1 : 0)].report));
+      keep_finetuned = gain.improvement > gain.standard_error;
       std::cout << "\nValidation (imagenet_val: real-like poses of other "
                    "objects; the fine-tuning's validation is in its step "
                    "above):\n"
-                << eval::ResultsMarkdown(val_reports) << "\nTest ("
+                << eval::ResultsMarkdown(val_reports) << "\nThe fine-tuned "
+                << "row below: "
+                << (!keep_finetuned ? "the fitted Ceres heads"
+                    : use_refit     ? "the re-fitted Ceres heads"
+                                    : "its own heads")
+                << (keep_finetuned ? " on the fine-tuned features" : "")
+                << " (on validation the better fine-tuned heads are "
+                << gain.improvement << " deg better than the fitted ones, "
+                << "one standard error " << gain.standard_error
+                << (keep_finetuned ? ")" : ": within it)") << "\n\nTest ("
                 << truth.size() << " objects, used once):\n";
     }
-    const train::HeadSet finetuned =
-        train::LoadHeads(out + "/finetuned/heads.h5");
     const auto fitted_all =
         train::PredictCacheWithHeads(fitted, out + "/heads.h5", test, "test");
     const auto adam_all = train::PredictCacheWithHeads(
         adam, out + "/heads_adam.h5", test, "test");
-    const auto ft_all =
-        train::PredictCacheWithHeads(finetuned, out + "/finetuned/heads.h5",
-                                     test_ft, "test (fine-tuned features)");
+    // The fine-tuned row's predictions with the mirror pairs of their cache.
+    const auto ft_all = !keep_finetuned
+                            ? fitted_all
+                            : train::PredictCacheWithHeads(
+                                  use_refit ? refit : end_to_end,
+                                  use_refit ? refit_path : end_to_end_path,
+                                  test_ft, "test (fine-tuned features)");
+    const std::vector<train::MirrorPair>& ft_pairs =
+        keep_finetuned ? pairs_ft : pairs;
     const std::vector<eval::PosePrediction> ft_tta =
-        train::FuseMirrorPredictions(ft_all, pairs_ft);
+        train::FuseMirrorPredictions(ft_all, ft_pairs);
     const std::vector<std::pair<std::string, std::vector<eval::PosePrediction>>>
         runs = {
             {"category mean rotation",
@@ -403,7 +469,7 @@ int EvaluateDemo(const std::string& out, const std::string& pose_list,
                                pairs)},
             {"fc6 + ceres_lbfgs heads", train::DirectRows(fitted_all, pairs)},
             {"fc6 + adam heads", train::DirectRows(adam_all, pairs)},
-            {"fine-tuned", train::DirectRows(ft_all, pairs_ft)},
+            {"fine-tuned", train::DirectRows(ft_all, ft_pairs)},
             {"fine-tuned + flip TTA", ft_tta},
         };
     std::vector<eval::NamedReport> reports;
@@ -422,7 +488,8 @@ int EvaluateDemo(const std::string& out, const std::string& pose_list,
         "%s/results/medErr.png\n"
         "Models: fitted heads %s/heads.h5 (Ceres) and %s/heads_adam.h5; "
         "fine-tuned network "
-        "and heads %s/finetuned/\n"
+        "and heads %s/finetuned/ (model.h5, heads.h5 end to end, "
+        "heads_refit.h5 the Ceres heads re-fitted on its features)\n"
         "Dataset: %s (PASCAL3D+ layout; `posereg render "
         "--contact_sheet=sheet.png "
         "--dataset=%s` draws it)\n",

@@ -181,7 +181,8 @@ int RunFinetune(int argc, char** argv) {
       static_cast<long long>(result.skipped), loss_change.c_str(),
       validated
           ? ("kept the weights of epoch " + std::to_string(result.kept_epoch) +
-             " (best validation MedErr)\n")
+             (o.keep_best ? " (best validation MedErr)\n"
+                          : " (the last: --finetune_keep_best=false)\n"))
                 .c_str()
           : "",
       result.model_path.c_str(), result.heads_path.c_str());

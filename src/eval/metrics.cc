@@ -98,6 +98,14 @@ PairedImprovement PairedMedianErrorImprovement(
   return out;
 }
 
+std::vector<std::vector<double>> ErrorsByCategory(const EvalReport& report) {
+  std::vector<std::vector<double>> errors(kNumCategories);
+  for (const SampleError& sample : report.samples) {
+    errors.at(sample.class_id).push_back(sample.error_deg);
+  }
+  return errors;
+}
+
 CategoryMetrics ComputeCategoryMetrics(const std::vector<double>& errors_deg) {
   CategoryMetrics metrics;
   metrics.count = static_cast<int>(errors_deg.size());

@@ -129,6 +129,11 @@ struct EvalReport {
   }
 };
 
+// The report's sample errors (degrees) per category, indexed by class id,
+// in ground-truth order: two reports of the same ground truth pair up
+// sample by sample (PairedMedianErrorImprovement).
+std::vector<std::vector<double>> ErrorsByCategory(const EvalReport& report);
+
 // Checks that predictions and ground truth describe the same samples: class
 // ids valid, sample ids unique in each list, every prediction has a
 // ground-truth sample of the same class and every ground-truth sample a

@@ -102,7 +102,7 @@ TEST(DemoCliTest, TinyDemoBeatsChanceAndTheMeanRotationBaseline) {
                   object.bbox[1], object.bbox[2], object.bbox[3]);
     ASSERT_EQ(test_util::RunPosereg(
                   "predict --json --model=" + out + "/finetuned/model.h5" +
-                      " --heads=" + out + "/finetuned/heads.h5 --image=" +
+                      " --heads=" + out + "/finetuned/heads_refit.h5 --image=" +
                       object.image_path + " --box=" + box +
                       " --class=" + data::Pascal3dClasses()[object.class_id],
                   &output),

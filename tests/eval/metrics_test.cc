@@ -37,6 +37,20 @@ TEST(MedianTest, EvenCountIsTheMeanOfTheTwoMiddleValues) {
 
 TEST(MedianTest, EmptyIsNaN) { EXPECT_TRUE(std::isnan(Median({}))); }
 
+TEST(ErrorsByCategoryTest, GroupsByClassInGroundTruthOrder) {
+  EvalReport report;
+  report.samples = {
+      {"a", 2, 5.0}, {"b", 0, 1.0}, {"c", 2, 7.0}, {"d", 11, 3.0}};
+  const std::vector<std::vector<double>> errors = ErrorsByCategory(report);
+  ASSERT_EQ(errors.size(), static_cast<size_t>(kNumCategories));
+  EXPECT_EQ(errors[0], std::vector<double>({1.0}));
+  EXPECT_EQ(errors[2], std::vector<double>({5.0, 7.0}));
+  EXPECT_EQ(errors[11], std::vector<double>({3.0}));
+  EXPECT_TRUE(errors[1].empty());
+  // The mean of the present categories' medians, as the report's own.
+  EXPECT_DOUBLE_EQ(MeanMedianError(errors), (1.0 + 6.0 + 3.0) / 3);
+}
+
 TEST(CategoryMetricsTest, HandComputedAccuracyWithBoundaryAtThirty) {
   // 30 counts as correct (<=), 30.0001 does not.
   const CategoryMetrics m =
