@@ -15,11 +15,15 @@
 #include <vector>
 
 #include "cost_functions/pose_bins.h"
+#include "src/data/pascal3d_types.h"
 #include "src/eval/distribution_metrics.h"
 #include "src/features/synthetic_cache.h"
 #include "src/so3/distance.h"
+#include "src/so3/matrix_fisher.h"
+#include "src/so3/pascal3d_camera.h"
 #include "src/train/cache_predictions.h"
 #include "src/util/atomic_file.h"
+#include "src/util/random.h"
 #include "tests/fixtures/network_difference.h"
 #include "tests/fixtures/scoped_temp_dir.h"
 
@@ -309,6 +313,122 @@ TEST(MatrixFisherFitTest, ConcentrationIsCalibratedOnValidation) {
               report->mean_fraction_inside[0], report->mean_fraction_inside[1],
               report->mean_fraction_inside[2]);
   EXPECT_NEAR(report->mean_fraction_inside[1], 0.8, 0.1);
+}
+
+// A cache whose label noise has a known distribution: the features are the
+// synthetic embedding of a clean rotation R_i with no feature noise (a
+// deterministic function of R_i), and the stored label is R_i Q_i with Q_i
+// drawn from the matrix Fisher distribution p(. | diag(s)) by a generator
+// seeded with noise_seed. The label's density is then proportional to
+//   exp(tr(diag(s) R_i^T R)) = exp(tr((R_i diag(s))^T R))
+// (the Haar measure is invariant under R -> R_i R): a matrix Fisher
+// distribution of parameter A_i = R_i diag(s), the family the head predicts.
+// `clean`, when not null, receives the R_i.
+features::FeatureCache LabelNoiseCache(int per_class, uint64_t sample_seed,
+                                       const Eigen::Vector3d& s,
+                                       uint64_t noise_seed,
+                                       std::vector<Eigen::Matrix3d>* clean) {
+  features::SyntheticCacheOptions o;
+  o.class_names = {"car", "chair"};
+  o.samples_per_class = per_class;
+  o.feature_dim = 64;
+  o.hidden_dim = 32;
+  o.noise_sigma = 0;
+  o.embedding_seed = 11;
+  o.sample_seed = sample_seed;
+  features::FeatureCache cache = features::MakeSyntheticCache(o);
+  if (clean) *clean = cache.rotations;
+  const so3::MatrixFisherSampler noise(Eigen::Matrix3d(s.asDiagonal()));
+  util::Random generator(noise_seed);
+  for (int64_t i = 0; i < cache.num_samples; ++i) {
+    cache.rotations[i] = cache.rotations[i] * noise.Draw(&generator);
+    const auto v = so3::RotationToViewpoint(cache.rotations[i]);
+    cache.viewpoints[i] = {so3::RadToDeg(v.azimuth), so3::RadToDeg(v.elevation),
+                           so3::RadToDeg(v.theta)};
+  }
+  return cache;
+}
+
+// Issue 16: on a cache whose label noise has a known distribution (above,
+// s = (20, 20, 20): about 9 deg of spread per axis), a matrix Fisher head
+// fitted with Ceres L-BFGS and calibrated on validation puts m of the test
+// truths inside its credible regions of mass m: 0.80 +- 0.03 for the 80%
+// region, in each category (each has its own head and its own calibration;
+// the mean over categories alone can hide an over-confident head behind an
+// under-confident one). With n = 4000 test rows per category the binomial
+// standard error of a fraction is sqrt(m (1 - m) / n):
+// sqrt(0.8 * 0.2 / 4000) = 0.0063 at 80%, so 0.03 is 4.7 standard errors.
+// The 50% and 95% regions get the same number of standard errors,
+// 0.03 * sqrt(m (1 - m) / (0.8 * 0.2)): 0.0375 at 50% (standard error
+// 0.0079) and 0.0163 at 95% (0.0034). The levels themselves come from 1000
+// draws per row (eval::kDefaultDistributionDraws). The fractions of the true
+// distributions p(. | R_i diag(s)) on the same truths are printed beside
+// them (the sampling noise of these draws alone).
+TEST(MatrixFisherFitTest, CalibratedOnLabelNoiseOfKnownDistribution) {
+  const Eigen::Vector3d s(20, 20, 20);
+  const features::FeatureCache train = LabelNoiseCache(1500, 2, s, 21, nullptr);
+  const features::FeatureCache val = LabelNoiseCache(500, 3, s, 22, nullptr);
+  std::vector<Eigen::Matrix3d> clean;
+  const features::FeatureCache test = LabelNoiseCache(4000, 4, s, 23, &clean);
+  FitOptions o = SmallHead(Solver::kCeresLbfgs, RotationParam::kMatrixFisher);
+  o.hidden = {64, 32};
+  o.stage2_iterations = 150;
+  HeadSet heads;
+  const auto results = FitAllHeads(o, train, &val, &heads);
+  ASSERT_EQ(results.size(), 2u);
+  const std::vector<eval::PosePrediction> predictions =
+      PredictCacheWithHeads(heads, "heads", test, "test");
+  const std::vector<eval::PoseGroundTruth> truth =
+      CacheGroundTruth(test, "test");
+  const auto report = eval::EvaluatePredictedDistributions(predictions, truth);
+  ASSERT_TRUE(report.has_value());
+  // The distributions the labels were drawn from, on the same truths.
+  std::vector<eval::DistributionSample> oracle;
+  for (size_t i = 0; i < truth.size(); ++i) {
+    oracle.push_back(
+        {truth[i].class_id, clean[i] * s.asDiagonal(), truth[i].rotation});
+  }
+  const eval::DistributionReport truth_report =
+      eval::EvaluateDistributions(oracle);
+  for (size_t c = 0; c < results.size(); ++c) {
+    const HeadFitResult& r = results[c];
+    SCOPED_TRACE(r.class_name);
+    const int id = data::Pascal3dClassId(r.class_name);
+    ASSERT_TRUE(report->categories[id] && truth_report.categories[id]);
+    const eval::CategoryDistribution& fitted = *report->categories[id];
+    const eval::CategoryDistribution& exact = *truth_report.categories[id];
+    ASSERT_EQ(fitted.count, 4000);
+    // The predicted concentration (mean singular values of A) and the
+    // modes' error against the clean rotations.
+    Eigen::Vector3d mean_s = Eigen::Vector3d::Zero();
+    std::vector<double> mode_errors;
+    for (size_t i = 0; i < predictions.size(); ++i) {
+      if (test.class_ids[i] != static_cast<int32_t>(c)) continue;
+      ASSERT_TRUE(predictions[i].fisher_parameter.has_value());
+      const so3::ProperSvd svd =
+          so3::ComputeProperSvd(*predictions[i].fisher_parameter);
+      mean_s += svd.s / fitted.count;
+      mode_errors.push_back(
+          eval::GeodesicErrorDegrees(so3::MatrixFisherMode(svd), clean[i]));
+    }
+    std::printf(
+        "%s: concentration x %.4f (val NLL %.4f -> %.4f); test: mean s "
+        "(%.2f, %.2f, %.2f), mode MedErr %.3f deg against the clean "
+        "rotations; inside 50%% %.4f, 80%% %.4f, 95%% %.4f (true "
+        "distributions %.4f, %.4f, %.4f)\n",
+        r.class_name.c_str(), r.concentration_scale, r.val_nll_before,
+        r.val_nll_after, mean_s(0), mean_s(1), mean_s(2),
+        eval::Median(mode_errors), fitted.fraction_inside[0],
+        fitted.fraction_inside[1], fitted.fraction_inside[2],
+        exact.fraction_inside[0], exact.fraction_inside[1],
+        exact.fraction_inside[2]);
+    for (size_t m = 0; m < eval::kCredibleMasses.size(); ++m) {
+      const double mass = eval::kCredibleMasses[m];
+      const double tolerance = 0.03 * std::sqrt(mass * (1 - mass) / 0.16);
+      EXPECT_NEAR(fitted.fraction_inside[m], mass, tolerance)
+          << "the " << mass << " credible region";
+    }
+  }
 }
 
 // All parameters and BatchNorm buffers of two heads, bit for bit.
