@@ -195,12 +195,6 @@ TEST(ClassificationFitTest, LevenbergMarquardtAndLogLossesAreRefused) {
   }
 }
 
-// A matrix Fisher head's concentration is scaled to the validation
-// likelihood: the validation NLL does not rise, the kept head is at the
-// optimum (a second calibration finds a scale of 1), the mode is unchanged
-// (the validation MedErr measured before the scaling is the kept head's),
-// and on held-out test rows the predicted distributions are roughly
-// calibrated.
 // A bin + delta fit: each category's pose bins are the k-means of its own
 // training rows' rotations (seeded by the fit's seed and the class), they
 // travel in the heads file with the head, predictions (rotations) decode
@@ -270,6 +264,12 @@ TEST(BinDeltaFitTest, PoseBinsAreFittedSavedAndChecked) {
                                        "rotation")));
 }
 
+// A matrix Fisher head's concentration is scaled to the validation
+// likelihood: the validation NLL does not rise, the kept head is at the
+// optimum (a second calibration finds a scale of 1), the mode is unchanged
+// (the validation MedErr measured before the scaling is the kept head's),
+// and on held-out test rows the predicted distributions are roughly
+// calibrated.
 TEST(MatrixFisherFitTest, ConcentrationIsCalibratedOnValidation) {
   const features::FeatureCache train = Cache(400, 2);
   const features::FeatureCache val = Cache(200, 3);
