@@ -32,13 +32,14 @@ namespace {
 
 using cost_functions::RotationParam;
 
-features::FeatureCache Cache(int per_class, uint64_t sample_seed) {
+features::FeatureCache Cache(int per_class, uint64_t sample_seed,
+                             double noise_sigma = 0.01) {
   features::SyntheticCacheOptions o;
   o.class_names = {"car", "chair"};
   o.samples_per_class = per_class;
   o.feature_dim = 64;
   o.hidden_dim = 32;
-  o.noise_sigma = 0.01;
+  o.noise_sigma = noise_sigma;
   o.embedding_seed = 11;
   o.sample_seed = sample_seed;
   return features::MakeSyntheticCache(o);
@@ -328,15 +329,8 @@ features::FeatureCache LabelNoiseCache(int per_class, uint64_t sample_seed,
                                        const Eigen::Vector3d& s,
                                        uint64_t noise_seed,
                                        std::vector<Eigen::Matrix3d>* clean) {
-  features::SyntheticCacheOptions o;
-  o.class_names = {"car", "chair"};
-  o.samples_per_class = per_class;
-  o.feature_dim = 64;
-  o.hidden_dim = 32;
-  o.noise_sigma = 0;
-  o.embedding_seed = 11;
-  o.sample_seed = sample_seed;
-  features::FeatureCache cache = features::MakeSyntheticCache(o);
+  features::FeatureCache cache =
+      Cache(per_class, sample_seed, /*noise_sigma=*/0);
   if (clean) *clean = cache.rotations;
   const so3::MatrixFisherSampler noise(Eigen::Matrix3d(s.asDiagonal()));
   util::Random generator(noise_seed);
