@@ -232,7 +232,8 @@ bool DemoSteps(const DemoCommandOptions& demo, const Scale& scale,
   // 1440 more renders per category it fell to 14.28 after 2 epochs (3rd:
   // 14.35). Over photo backgrounds (session 9; Ceres heads at 14.12) the
   // validation MedErr went 15.02, 14.16, 14.02, 14.13 over 4 epochs (the
-  // validation loss fell every epoch): 3 epochs, the best one kept.
+  // validation loss fell every epoch): 3 epochs (the last one is kept since
+  // session 14, for the heads fitted again below).
   finetune.finetune.split = "imagenet_train+synthetic_train+finetune_train";
   // The heads' BatchNorm statistics from the fit's cache's objects: at
   // unchanged weights they are the fitted ones (an epoch at lr 1e-12 scores
