@@ -150,6 +150,35 @@ std::string FileStem(const std::string& path) {
   return name;
 }
 
+// The runs' names: --names, else each input file's stem.
+std::vector<std::string> RunNames(const std::vector<std::string>& paths,
+                                  const std::string& names_flag) {
+  if (!names_flag.empty()) return SplitList(names_flag);
+  std::vector<std::string> names;
+  for (const std::string& path : paths) names.push_back(FileStem(path));
+  return names;
+}
+
+// One name per input file (`what`: "prediction", "heads", "detection"),
+// none empty, no two alike; "" when they are.
+std::string CheckRunNames(const std::vector<std::string>& names,
+                          size_t num_paths, const std::string& names_flag,
+                          const char* what) {
+  if (names.size() != num_paths) {
+    return "--names='" + names_flag + "' has " + std::to_string(names.size()) +
+           " names for " + std::to_string(num_paths) + " " + what + " files";
+  }
+  std::set<std::string> seen;
+  for (const std::string& name : names) {
+    if (name.empty()) return "--names='" + names_flag + "': empty run name";
+    if (!seen.insert(name).second) {
+      return "run name '" + name +
+             "' appears twice (give distinct names with --names=a,b,...)";
+    }
+  }
+  return "";
+}
+
 struct EvalOptions {
   std::vector<std::string> prediction_paths;
   std::string ground_truth_path;
@@ -163,12 +192,7 @@ struct EvalOptions {
     options.flags = cmd;
     options.prediction_paths = SplitList(cmd.predictions);
     options.ground_truth_path = cmd.ground_truth;
-    options.names = SplitList(cmd.names);
-    if (cmd.names.empty()) {
-      for (const std::string& path : options.prediction_paths) {
-        options.names.push_back(FileStem(path));
-      }
-    }
+    options.names = RunNames(options.prediction_paths, cmd.names);
     options.output_directory = cmd.out;
     options.csv.units = cmd.units;
     options.csv.id_columns = SplitList(cmd.id_columns);
@@ -188,11 +212,6 @@ struct EvalOptions {
     }
     if (ground_truth_path.empty()) return "--ground_truth is required";
     if (output_directory.empty()) return "--out is required (output directory)";
-    if (names.size() != prediction_paths.size()) {
-      return "--names='" + flags.names + "' has " +
-             std::to_string(names.size()) + " names for " +
-             std::to_string(prediction_paths.size()) + " prediction files";
-    }
     std::set<std::string> id_columns;
     for (const std::string& column : csv.id_columns) {
       if (column.empty()) {
@@ -204,14 +223,9 @@ struct EvalOptions {
                "' appears twice";
       }
     }
-    std::set<std::string> seen;
-    for (const std::string& name : names) {
-      if (name.empty()) return "--names='" + flags.names + "': empty run name";
-      if (!seen.insert(name).second) {
-        return "run name '" + name +
-               "' appears twice (give distinct names with --names=a,b,...)";
-      }
-    }
+    const std::string problem = CheckRunNames(names, prediction_paths.size(),
+                                              flags.names, "prediction");
+    if (!problem.empty()) return problem;
     return std::nullopt;
   }
 };
@@ -290,27 +304,8 @@ std::string CheckDetectionMode(const EvalCommandOptions& o) {
       return "--detections='" + o.detections + "': empty file name in the list";
     }
   }
-  const std::vector<std::string> names = SplitList(o.names);
-  if (!o.names.empty() && names.size() != paths.size()) {
-    return "--names has " + std::to_string(names.size()) + " names for " +
-           std::to_string(paths.size()) + " detection files";
-  }
-  std::set<std::string> seen;
-  for (const std::string& path : paths) {
-    const std::string name = FileStem(path);
-    if (o.names.empty() && !seen.insert(name).second) {
-      return "run name '" + name +
-             "' appears twice (give distinct names with --names=a,b,...)";
-    }
-  }
-  for (const std::string& name : names) {
-    if (name.empty()) return "--names='" + o.names + "': empty run name";
-    if (!seen.insert(name).second) {
-      return "run name '" + name +
-             "' appears twice (give distinct names with --names=a,b,...)";
-    }
-  }
-  return "";
+  return CheckRunNames(RunNames(paths, o.names), paths.size(), o.names,
+                       "detection");
 }
 
 std::string EvalCommandOptions::Check() const {
@@ -320,8 +315,6 @@ std::string EvalCommandOptions::Check() const {
   }
   if (heads.empty()) return EvalOptions::FromFlags(*this).Check().value_or("");
   const std::vector<std::string> head_paths = SplitList(heads);
-  const size_t num_names =
-      names.empty() ? head_paths.size() : SplitList(names).size();
   if (cache.empty()) return "--heads needs --cache (the test feature cache)";
   if (out.empty()) return "--out is required (output directory)";
   if (!predictions.empty() || !ground_truth.empty()) {
@@ -332,21 +325,15 @@ std::string EvalCommandOptions::Check() const {
     return "--units and --id_columns apply to --predictions and "
            "--ground_truth CSVs, not to --heads";
   }
-  if (num_names != head_paths.size()) {
-    return "--names has " + std::to_string(num_names) + " names for " +
-           std::to_string(head_paths.size()) + " heads files";
-  }
-  return "";
+  return CheckRunNames(RunNames(head_paths, names), head_paths.size(), names,
+                       "heads");
 }
 
 // `posereg eval --heads=H1.h5[,H2.h5] --cache=TEST.h5`: every head file is a
 // run; each cache sample is predicted by its class's head.
 int RunEvalHeads(const EvalCommandOptions& cmd) {
   const std::vector<std::string> head_paths = SplitList(cmd.heads);
-  std::vector<std::string> names = SplitList(cmd.names);
-  if (cmd.names.empty()) {
-    for (const std::string& path : head_paths) names.push_back(FileStem(path));
-  }
+  const std::vector<std::string> names = RunNames(head_paths, cmd.names);
   try {
     const features::FeatureCache cache = features::ReadFeatureCache(cmd.cache);
     // A flip-augmented cache's mirrored rows are augmentation of its
@@ -407,10 +394,7 @@ int RunEvalHeads(const EvalCommandOptions& cmd) {
 // every detections file is a run against the split's objects.
 int RunEvalDetections(const EvalCommandOptions& cmd) {
   const std::vector<std::string> paths = SplitList(cmd.detections);
-  std::vector<std::string> names = SplitList(cmd.names);
-  if (cmd.names.empty()) {
-    for (const std::string& path : paths) names.push_back(FileStem(path));
-  }
+  const std::vector<std::string> names = RunNames(paths, cmd.names);
   std::string error;
   data::Dataset dataset;
   if (!data::LoadDataset(cmd.dataset, data::DatasetOptions(), &dataset,
